@@ -1,0 +1,1 @@
+"""Warp kernels of shrinkwarp (installed as ``shrinkwarp.kernels``; imports only warp)."""
