@@ -1,0 +1,155 @@
+"""Command line: ``shrinkwarp run``.
+
+Bad input exits with status 2 and one line naming the parameter and its accepted range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .params import Params, ParameterError, load_config
+
+__all__ = ["main", "DEMO"]
+
+# `shrinkwarp run` with no parameter at all: a small demo that finishes in about a minute on one
+# CPU core. Its shrinking rate is 10x the quasi-static default, which is fine for a picture of the
+# crack pattern but not for measurements.
+DEMO = {"radius": 15.0, "samples": 4, "rate": 1e-4}
+
+# flag -> (Params field, type, help)
+FLAGS = {
+    "--radius": ("radius", float, "sample radius R in lattice spacings"),
+    "--adhesion": ("adhesion", float, "adhesion strength D_s/<D_b>"),
+    "--samples": ("samples", int, "number of disorder realisations K (batched)"),
+    "--seed": ("seed", int, "base random seed"),
+    "--first-sample": ("first_sample", int, "index of the first realisation"),
+    "--device": ("device", str, "Warp device: cpu or cuda:N"),
+    "--eps-th": ("eps_th", float, "stretching threshold of the breaking rule"),
+    "--theta-th": ("theta_th", float, "bending threshold of the breaking rule (rad)"),
+    "--disorder": ("delta", float, "Voronoi disorder delta in (0, 1]"),
+    "--rate": ("rate", float, "shrinking rate s"),
+    "--dt": ("dt", float, "time step (default: c_dt / omega_max per realisation)"),
+    "--c-dt": ("c_dt", float, "safety factor of the automatic time step"),
+    "--damping": ("damping", float, "damping gamma"),
+    "--contact-modulus": ("contact_modulus", float, "contact modulus E_c"),
+    "--d-max": ("d_max", float, "stop a realisation at this damage"),
+    "--eps-max": ("eps_max", float, "stop a realisation at this shrinkage strain"),
+    "--snapshot-damages": ("snapshot_damages", "floats", "comma-separated damages at which to save the state"),
+    "--precision": ("precision", str, "float32 or float64"),
+    "--chunk-steps": ("chunk_steps", int, "steps per CUDA graph / progress update"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise ParameterError("arguments", "valid options (see --help)", message)
+
+
+def _convert(flag: str, kind, text: str):
+    name = FLAGS[flag][0]
+    try:
+        if kind == "floats":
+            return tuple(float(t) for t in text.split(",") if t.strip())
+        return kind(text)
+    except ValueError:
+        expected = {int: "an integer", float: "a number", "floats": "comma-separated numbers"}[kind]
+        raise ParameterError(name, expected, text) from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="shrinkwarp", description="Shrinkage-induced fragmentation of thin layers (NVIDIA Warp).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    run = sub.add_parser(
+        "run",
+        help="simulate an ensemble and write an HDF5 file (no flags: a small CPU demo)",
+        description="Simulate K shrinking layers batched on one device and write their break histories to HDF5. "
+        f"With no parameter flags it runs a small demo ({DEMO}).",
+    )
+    for flag, (name, _, text) in FLAGS.items():
+        run.add_argument(flag, dest=name, metavar=name.upper(), default=None, help=text)
+    run.add_argument("--config", type=Path, default=None, help="TOML file of parameters (flags override it)")
+    run.add_argument("-o", "--output", type=Path, default=Path("shrinkwarp_run.h5"), help="output HDF5 file")
+    run.add_argument("--no-plot", action="store_true", help="do not write the PNG of the final crack pattern")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--no-breaking", action="store_true", help="disable breaking (elastic run)")
+    return parser
+
+
+def _params_from_args(args) -> tuple[Params, bool]:
+    values = {}
+    if args.config is not None:
+        values.update(load_config(args.config))
+    flags = {}
+    for flag, (name, kind, _) in FLAGS.items():
+        text = getattr(args, name)
+        if text is not None:
+            flags[name] = _convert(flag, kind, text)
+    if args.no_breaking:
+        flags["breaking"] = False
+    values.update(flags)
+    demo = not values
+    if demo:
+        values = dict(DEMO)
+    try:
+        params = Params(**values)
+    except TypeError as exc:  # a config value of the wrong shape, e.g. a table
+        raise ParameterError("config", "scalar values for known keys", str(exc)) from None
+    _check_device(params.device)
+    return params, demo
+
+
+def _check_device(name: str):
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    available = [str(d) for d in wp.get_devices()]
+    alias = "cuda:0" if name == "cuda" else name
+    if alias not in available:
+        raise ParameterError("device", f"one of {', '.join(available)}", name)
+
+
+def _cmd_run(args) -> int:
+    from .plotting import plot_run_patterns
+    from .run import run_ensemble
+
+    params, demo = _params_from_args(args)
+    if args.output.parent and not args.output.parent.exists():
+        raise ParameterError("output", "a path in an existing directory", str(args.output))
+    if demo:
+        print(
+            f"shrinkwarp: demo run {DEMO} on {params.device} (fast loading, not quasi-static); "
+            "see `shrinkwarp run --help` for the parameters",
+            file=sys.stderr,
+        )
+    summary = run_ensemble(params, args.output, progress=not args.quiet)
+    print(
+        f"wrote {summary.path}: {params.samples} realisations, R = {params.radius:g}, "
+        f"final damage {', '.join(f'{d:.3f}' for d in summary.final_damage)}, "
+        f"wall {summary.wall_time:.1f} s ({summary.cell_steps_per_second:.3g} cell-steps/s)"
+    )
+    if not args.no_plot:
+        png = plot_run_patterns(summary.path, args.output.with_suffix(".png"))
+        print(f"wrote {png}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command == "run":
+            return _cmd_run(args)
+    except ParameterError as exc:
+        print(f"shrinkwarp: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("shrinkwarp: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""HDF5 files of runs: one file per run, readable with h5py alone.
+
+Layout (format ``shrinkwarp.run``, version 1)::
+
+    /                      attrs: format, format_version, complete, mode ("simulation" or
+                           "percolation"), shrinkwarp_version, warp_version, created, device,
+                           wall_time, params_json and every parameter as its own attribute
+    /realisations/NNNNN/   attrs: index, lattice_seed, num_cells, num_beams, total_mass,
+                           mean_beam_stiffness, substrate_stiffness, omega_max, dt, final_step,
+                           final_strain, final_damage, stop_reason
+        lattice/           cell_generator, cell_centroid, cell_area, cell_inertia,
+                           cell_vertex_start, vertex_position, beam_cells, beam_rest_length,
+                           beam_width, beam_angle, beam_edge (as in shrinkwarp.lattice.Lattice)
+        breaks/            beam, step, time, strain, value, mode: one row per broken beam in break
+                           order (step, then criterion value descending, then beam index)
+        snapshots/         damage (S,), step (S,), displacement (S, N, 2), rotation (S, N),
+                           intact (S, N_B); a snapshot never reached has step -1
+        final/             displacement (N, 2), rotation (N,), intact (N_B,)
+
+A file is written under a temporary name and renamed when complete, so a crash never leaves a
+file that looks finished; ``complete`` is set last as a second guard.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "RealisationResult", "write_run", "RunFileError", "open_run"]
+
+FORMAT = "shrinkwarp.run"
+FORMAT_VERSION = 1
+LATTICE_FIELDS = (
+    "cell_generator",
+    "cell_centroid",
+    "cell_area",
+    "cell_inertia",
+    "cell_vertex_start",
+    "vertex_position",
+    "beam_cells",
+    "beam_rest_length",
+    "beam_width",
+    "beam_angle",
+    "beam_edge",
+)
+
+
+class RunFileError(ValueError):
+    """A file is not a complete shrinkwarp run file."""
+
+
+@dataclass
+class RealisationResult:
+    """Everything a run produced for one realisation (host arrays, float64 where real)."""
+
+    attrs: dict
+    lattice: object
+    breaks: dict
+    snapshots: dict
+    final: dict
+
+
+def _attr_value(value):
+    if value is None:
+        return "auto"
+    if isinstance(value, (tuple, list)):
+        return np.asarray(value, dtype=float)
+    return value
+
+
+def write_run(path, *, params: dict, attrs: dict, realisations: list[RealisationResult]) -> Path:
+    """Write a run file atomically (temporary name, then rename)."""
+    import h5py
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["format_version"] = FORMAT_VERSION
+            f.attrs["complete"] = False
+            f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            f.attrs["params_json"] = json.dumps(params, sort_keys=True)
+            for key, value in params.items():
+                f.attrs[key] = _attr_value(value)
+            for key, value in attrs.items():
+                f.attrs[key] = _attr_value(value)
+            group = f.create_group("realisations")
+            for result in realisations:
+                g = group.create_group(f"{result.attrs['index']:05d}")
+                for key, value in result.attrs.items():
+                    g.attrs[key] = value
+                lat = g.create_group("lattice")
+                for name in LATTICE_FIELDS:
+                    lat.create_dataset(name, data=np.asarray(getattr(result.lattice, name)), compression="gzip")
+                for sub, data in (("breaks", result.breaks), ("snapshots", result.snapshots), ("final", result.final)):
+                    h = g.create_group(sub)
+                    for name, values in data.items():
+                        values = np.asarray(values)
+                        h.create_dataset(name, data=values, compression="gzip" if values.size > 64 else None)
+            f.attrs["complete"] = True
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def open_run(path):
+    """Open a run file for reading after checking that it is a complete shrinkwarp run.
+
+    Returns an open ``h5py.File``; raises RunFileError with a one-line reason otherwise.
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise RunFileError(f"{path}: no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError:
+        raise RunFileError(f"{path}: not an HDF5 file (or truncated)") from None
+    if f.attrs.get("format") != FORMAT:
+        f.close()
+        raise RunFileError(f"{path}: not a shrinkwarp run file")
+    if not bool(f.attrs.get("complete", False)):
+        f.close()
+        raise RunFileError(f"{path}: the run did not finish writing this file")
+    return f

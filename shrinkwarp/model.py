@@ -1,0 +1,198 @@
+"""Model: the static description of K realisations, flat in one set of device arrays.
+
+Realisation k owns cells ``sample_cell_start[k]:sample_cell_start[k+1]`` and beams
+``sample_beam_start[k]:sample_beam_start[k+1]``. Beam endpoint indices are global, so kernels
+never need to know that samples exist; per-sample scalars are reached through ``cell_sample``
+and ``beam_sample``. Nothing in a Model changes during a run: broken beams are flags in State.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .params import Params
+from .timestep import omega_max_bound
+
+__all__ = ["Model", "build_model", "SampleInfo"]
+
+
+@dataclass(frozen=True)
+class SampleInfo:
+    """Per-realisation scalars fixed when the model is built (host side, float64)."""
+
+    index: int
+    lattice_seed: int
+    num_cells: int
+    num_beams: int
+    mean_beam_stiffness: float
+    substrate_stiffness: float
+    omega_max: float
+    dt: float
+    max_broken: int
+    max_load_step: int
+    snapshot_broken: tuple[int, ...]
+
+
+class Model:
+    """Static arrays of a batch of realisations on one Warp device.
+
+    Cell arrays (length N, all samples): ``cell_sample`` (int32), ``cell_mass`` (rho h A),
+    ``cell_inertia`` (polar moment J about the centroid), ``cell_radius`` (largest vertex distance
+    from the centroid, for the contact bounding test), ``cell_beam_start`` (N+1, CSR offsets)
+    and ``cell_beam_entry`` (2 N_B entries ``2 b + end``), ``cell_vertex_start`` (N+1) and
+    ``vertex_local`` (vertices relative to the rest centroid, counter-clockwise).
+
+    Beam arrays (length N_B): ``beam_cells`` (N_B, 2), ``beam_sample``, ``beam_rest_vector``
+    (c_j - c_i), ``beam_rest_length`` (l0), ``beam_stiffness`` (D_b = E S0 h / l0),
+    ``beam_bending`` (2 E I / l0 with I = h S0^3 / 12).
+
+    Sample arrays (length K): ``sample_dt``, ``sample_substrate`` (D_s), ``sample_rate_dt``
+    (s dt, the strain per loading step), ``sample_max_broken`` (beams broken at d_max),
+    ``sample_max_load_step`` (loading steps to eps_max), ``sample_snapshot_damage`` (K, S)
+    (beam counts at the snapshot damages).
+    """
+
+    def __init__(self, lattices, params: Params, samples: list[SampleInfo], arrays: dict, device):
+        self.lattices = list(lattices)
+        self.params = params
+        self.samples = samples
+        self.device = device
+        self.scalar = wp.float64 if params.precision == "float64" else wp.float32
+        self.vec2 = wp.types.vector(2, self.scalar)
+        self.num_samples = len(samples)
+        self.sample_cell_start = np.concatenate([[0], np.cumsum([s.num_cells for s in samples])])
+        self.sample_beam_start = np.concatenate([[0], np.cumsum([s.num_beams for s in samples])])
+        self.num_cells = int(self.sample_cell_start[-1])
+        self.num_beams = int(self.sample_beam_start[-1])
+        self.num_snapshots = len(params.snapshot_damages)
+        self.host = arrays
+        for name, (values, dtype) in arrays.items():
+            setattr(self, name, wp.array(values, dtype=dtype, device=device))
+
+    def cell_slice(self, k: int) -> slice:
+        return slice(int(self.sample_cell_start[k]), int(self.sample_cell_start[k + 1]))
+
+    def beam_slice(self, k: int) -> slice:
+        return slice(int(self.sample_beam_start[k]), int(self.sample_beam_start[k + 1]))
+
+
+def _incident_beams(num_cells: int, beam_cells: np.ndarray):
+    """CSR of the beams of each cell, entries 2 b + end, sorted by (cell, beam index)."""
+    nb = len(beam_cells)
+    cells = beam_cells.T.ravel()  # all i-ends, then all j-ends
+    entry = np.concatenate([2 * np.arange(nb), 2 * np.arange(nb) + 1])
+    order = np.lexsort((entry >> 1, cells))
+    start = np.zeros(num_cells + 1, dtype=np.int64)
+    np.add.at(start, cells + 1, 1)
+    return np.cumsum(start), entry[order]
+
+
+def build_model(lattices, params: Params, *, lattice_seeds=None, device=None) -> Model:
+    """Move a list of lattices (one per realisation) to the device as one flat Model.
+
+    The substrate stiffness of realisation k is ``params.adhesion`` times its own <D_b>, and its
+    time step is ``params.dt`` or ``params.c_dt / omega_max`` of its own lattice, so a
+    realisation behaves the same whatever else is in the batch.
+    """
+    device = wp.get_device(device if device is not None else params.device)
+    np_scalar = np.float64 if params.precision == "float64" else np.float32
+    scalar = wp.float64 if params.precision == "float64" else wp.float32
+    vec2 = wp.types.vector(2, scalar)
+    if lattice_seeds is None:
+        lattice_seeds = [lat.seed for lat in lattices]
+
+    samples = []
+    parts = {name: [] for name in _ARRAY_NAMES}
+    cell_offset = 0
+    beam_offset = 0
+    vertex_offset = 0
+    for k, lat in enumerate(lattices):
+        mean_db = float(lat.mean_beam_stiffness)
+        d_s = params.adhesion * mean_db
+        omega = omega_max_bound(lat, d_s)
+        dt = params.dt if params.dt is not None else params.c_dt / omega
+        nb = lat.num_beams
+        samples.append(
+            SampleInfo(
+                index=params.first_sample + k,
+                lattice_seed=int(lattice_seeds[k]),
+                num_cells=lat.num_cells,
+                num_beams=nb,
+                mean_beam_stiffness=mean_db,
+                substrate_stiffness=d_s,
+                omega_max=omega,
+                dt=float(dt),
+                max_broken=int(math.ceil(params.d_max * nb - 1e-9)),
+                max_load_step=int(math.ceil(params.eps_max / (params.rate * dt) - 1e-9)),
+                snapshot_broken=tuple(int(math.ceil(d * nb - 1e-9)) for d in params.snapshot_damages),
+            )
+        )
+        n = lat.num_cells
+        start, entry = _incident_beams(n, lat.beam_cells)
+        centroid = lat.cell_centroid
+        vstart = lat.cell_vertex_start
+        owner = np.repeat(np.arange(n), np.diff(vstart))
+        local = lat.vertex_position - centroid[owner]
+        radius = np.zeros(n)
+        np.maximum.at(radius, owner, np.hypot(local[:, 0], local[:, 1]))
+        parts["cell_sample"].append(np.full(n, k))
+        parts["cell_mass"].append(lat.cell_area)
+        parts["cell_inertia"].append(lat.cell_inertia)
+        parts["cell_radius"].append(radius * (1.0 + 1e-6))
+        parts["cell_beam_start"].append(start[:-1] + 2 * beam_offset)
+        parts["cell_beam_entry"].append(entry + 2 * beam_offset)
+        parts["cell_vertex_start"].append(vstart[:-1] + vertex_offset)
+        parts["vertex_local"].append(local)
+        parts["beam_cells"].append(lat.beam_cells + cell_offset)
+        parts["beam_sample"].append(np.full(nb, k))
+        parts["beam_rest_vector"].append(centroid[lat.beam_cells[:, 1]] - centroid[lat.beam_cells[:, 0]])
+        parts["beam_rest_length"].append(lat.beam_rest_length)
+        parts["beam_stiffness"].append(lat.beam_stiffness)
+        parts["beam_bending"].append(2.0 * lat.beam_inertia / lat.beam_rest_length)
+        cell_offset += n
+        beam_offset += nb
+        vertex_offset += len(local)
+
+    arrays = {}
+    for name, (np_type, wp_type) in _ARRAY_NAMES.items():
+        values = np.concatenate(parts[name])
+        if name in ("cell_beam_start", "cell_vertex_start"):
+            total = 2 * beam_offset if name == "cell_beam_start" else vertex_offset
+            values = np.concatenate([values, [total]])
+        np_type = np_scalar if np_type is None else np_type
+        wp_type = {"scalar": scalar, "vec2": vec2}.get(wp_type, wp_type)
+        arrays[name] = (np.ascontiguousarray(values, dtype=np_type), wp_type)
+
+    arrays["sample_dt"] = (np.array([s.dt for s in samples], dtype=np_scalar), scalar)
+    arrays["sample_substrate"] = (np.array([s.substrate_stiffness for s in samples], dtype=np_scalar), scalar)
+    arrays["sample_rate_dt"] = (np.array([params.rate * s.dt for s in samples], dtype=np_scalar), scalar)
+    arrays["sample_max_broken"] = (np.array([s.max_broken for s in samples], dtype=np.int32), wp.int32)
+    arrays["sample_max_load_step"] = (np.array([s.max_load_step for s in samples], dtype=np.int32), wp.int32)
+    snap = np.array([s.snapshot_broken for s in samples], dtype=np.int32).reshape(len(samples), -1)
+    if snap.shape[1] == 0:
+        snap = np.full((len(samples), 1), np.iinfo(np.int32).max, dtype=np.int32)  # never reached
+    arrays["sample_snapshot_damage"] = (snap, wp.int32)
+    return Model(lattices, params, samples, arrays, device)
+
+
+# name -> (numpy dtype or None for the run's float type, warp dtype or "scalar"/"vec2")
+_ARRAY_NAMES = {
+    "cell_sample": (np.int32, wp.int32),
+    "cell_mass": (None, "scalar"),
+    "cell_inertia": (None, "scalar"),
+    "cell_radius": (None, "scalar"),
+    "cell_beam_start": (np.int32, wp.int32),
+    "cell_beam_entry": (np.int32, wp.int32),
+    "cell_vertex_start": (np.int32, wp.int32),
+    "vertex_local": (None, "vec2"),
+    "beam_cells": (np.int32, wp.int32),
+    "beam_sample": (np.int32, wp.int32),
+    "beam_rest_vector": (None, "vec2"),
+    "beam_rest_length": (None, "scalar"),
+    "beam_stiffness": (None, "scalar"),
+    "beam_bending": (None, "scalar"),
+}

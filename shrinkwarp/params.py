@@ -1,0 +1,156 @@
+"""Run parameters: one validated, immutable record that is written with every result.
+
+Every field is a number, string or tuple, so a run is fully described by ``asdict(params)`` and
+can be redone from the attributes of its HDF5 file. Defaults are those documented in README.md
+("Default parameters"); the breaking thresholds, disorder and rate are provisional until the
+calibration study (issue 6) fixes them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["Params", "ParameterError", "load_config"]
+
+
+class ParameterError(ValueError):
+    """A parameter is outside its accepted range; the message names it and the range."""
+
+    def __init__(self, name: str, accepted: str, value=None):
+        self.name = name
+        self.accepted = accepted
+        got = "" if value is None else f" (got {value!r})"
+        super().__init__(f"{name}: must be {accepted}{got}")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Parameters of one ensemble run (MODEL.md units: a = h = rho = E = 1).
+
+    Attributes:
+        radius: Sample radius R in lattice spacings.
+        samples: Number K of disorder realisations, batched side by side.
+        seed: Base seed; realisation r uses the lattice seed derived from (seed, r).
+        first_sample: Index of the first realisation, so an ensemble can be split into jobs
+            whose realisations are identical to those of one big run.
+        delta: Voronoi disorder, side of the square the base points are drawn in (0 < delta <= 1).
+        adhesion: Substrate stiffness relative to the mean beam stiffness, D_s / <D_b>.
+        eps_th: Stretching threshold of the breaking rule.
+        theta_th: Bending threshold of the breaking rule (radians).
+        rate: Shrinking rate s (strain per unit time).
+        dt: Time step; ``None`` chooses dt = c_dt / omega_max per realisation.
+        c_dt: Safety factor of the automatic time step (Gear-6 is unstable beyond omega dt ~ 0.49).
+        damping: gamma in f = -gamma m v, tau = -gamma J omega.
+        contact_modulus: E_c of the overlap repulsion E_c A_ov / l0.
+        d_max: A realisation stops when its damage reaches this value.
+        eps_max: ... or when its shrinkage strain reaches this value.
+        snapshot_damages: Damage values at which the state of every realisation is saved.
+        compression_breaks: If true, compressive strain also enters the breaking rule.
+        breaking: If false, no beam breaks (elastic runs).
+        precision: "float32" (default, displacement formulation) or "float64".
+        device: Warp device, "cpu" or "cuda:N".
+        chunk_steps: Steps per captured CUDA graph / between host reads of the counters.
+    """
+
+    radius: float = 15.0
+    samples: int = 4
+    seed: int = 0
+    first_sample: int = 0
+    delta: float = 0.5
+    adhesion: float = 0.08
+    eps_th: float = 0.01
+    theta_th: float = 0.05
+    rate: float = 1e-5
+    dt: float | None = None
+    c_dt: float = 0.1
+    damping: float = 0.1
+    contact_modulus: float = 1.0
+    d_max: float = 0.4
+    eps_max: float = 0.3
+    snapshot_damages: tuple[float, ...] = field(default=(0.1, 0.2))
+    compression_breaks: bool = False
+    breaking: bool = True
+    precision: str = "float32"
+    device: str = "cpu"
+    chunk_steps: int = 500
+
+    def __post_init__(self):
+        object.__setattr__(self, "snapshot_damages", tuple(float(d) for d in self.snapshot_damages))
+        _check_real(self.radius, "radius", "a number > 0", lambda v: v > 0)
+        _check_int(self.samples, "samples", "an integer >= 1", lambda v: v >= 1)
+        _check_int(self.seed, "seed", "an integer >= 0", lambda v: v >= 0)
+        _check_int(self.first_sample, "first_sample", "an integer >= 0", lambda v: v >= 0)
+        _check_real(self.delta, "delta", "in (0, 1]", lambda v: 0 < v <= 1)
+        _check_real(self.adhesion, "adhesion", "a number > 0", lambda v: v > 0)
+        _check_real(self.eps_th, "eps_th", "in (0, 1)", lambda v: 0 < v < 1)
+        _check_real(self.theta_th, "theta_th", "a number > 0", lambda v: v > 0)
+        _check_real(self.rate, "rate", "a number > 0", lambda v: v > 0)
+        if self.dt is not None:
+            _check_real(self.dt, "dt", "a number > 0 (or omitted for automatic)", lambda v: v > 0)
+        _check_real(self.c_dt, "c_dt", "in (0, 0.49)", lambda v: 0 < v < 0.49)
+        _check_real(self.damping, "damping", "a number >= 0", lambda v: v >= 0)
+        _check_real(self.contact_modulus, "contact_modulus", "a number >= 0", lambda v: v >= 0)
+        _check_real(self.d_max, "d_max", "in (0, 1]", lambda v: 0 < v <= 1)
+        _check_real(self.eps_max, "eps_max", "in (0, 1)", lambda v: 0 < v < 1)
+        for d in self.snapshot_damages:
+            _check_real(d, "snapshot_damages", "values in (0, 1]", lambda v: 0 < v <= 1)
+        for name in ("compression_breaks", "breaking"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(name, "true or false", getattr(self, name))
+        if self.precision not in ("float32", "float64"):
+            raise ParameterError("precision", "'float32' or 'float64'", self.precision)
+        if not isinstance(self.device, str) or not (
+            self.device == "cpu" or self.device == "cuda" or self.device.startswith("cuda:")
+        ):
+            raise ParameterError("device", "'cpu' or 'cuda:N'", self.device)
+        _check_int(self.chunk_steps, "chunk_steps", "an integer >= 1", lambda v: v >= 1)
+
+    def replace(self, **changes) -> Params:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _check_real(value, name, accepted, ok):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(name, accepted, value)
+    if not math.isfinite(value) or not ok(value):
+        raise ParameterError(name, accepted, value)
+
+
+def _check_int(value, name, accepted, ok):
+    if isinstance(value, bool) or not isinstance(value, int) or not ok(value):
+        raise ParameterError(name, accepted, value)
+
+
+PARAM_NAMES = tuple(f.name for f in dataclasses.fields(Params))
+
+
+def load_config(path: str | Path) -> dict:
+    """Read a TOML file of parameters (keys as in :class:`Params`, dashes allowed for underscores).
+
+    The keys may sit at top level or in a ``[run]`` table. Raises ParameterError for an
+    unreadable file or unknown key.
+    """
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ParameterError("config", "a readable TOML file", f"{path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError("config", "valid TOML", f"{path}: {exc}") from None
+    if "run" in data and isinstance(data["run"], dict):
+        data = {**{k: v for k, v in data.items() if k != "run"}, **data["run"]}
+    config = {}
+    for key, value in data.items():
+        name = key.replace("-", "_")
+        if name not in PARAM_NAMES:
+            raise ParameterError("config", f"keys among {', '.join(PARAM_NAMES)}", key)
+        config[name] = value
+    return config

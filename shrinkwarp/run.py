@@ -1,0 +1,149 @@
+"""Run an ensemble: lattices -> Model -> Solver -> break logs and snapshots -> one HDF5 file."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .io import RealisationResult, write_run
+from .params import Params
+
+__all__ = ["lattice_seed", "build_lattices", "collect_results", "run_ensemble", "RunSummary"]
+
+
+def lattice_seed(seed: int, index: int) -> int:
+    """Seed of realisation ``index`` of a run with base seed ``seed`` (independent streams)."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1, dtype=np.uint32)[0])
+
+
+def build_lattices(params: Params):
+    """The lattices of realisations first_sample .. first_sample + samples - 1."""
+    from .lattice import build_lattice
+
+    seeds = [lattice_seed(params.seed, params.first_sample + k) for k in range(params.samples)]
+    return [build_lattice(params.radius, delta=params.delta, seed=s) for s in seeds], seeds
+
+
+def break_order(step: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """Indices of the broken beams in break order: step, then criterion value descending, then index."""
+    broken = np.flatnonzero(step >= 0)
+    order = np.lexsort((broken, -value[broken], step[broken]))
+    return broken[order]
+
+
+def collect_results(model, solver) -> list[RealisationResult]:
+    """Copy the break logs, snapshots and final states of every realisation to the host."""
+    s = solver.state
+    break_step = s.beam_break_step.numpy()
+    break_value = s.beam_break_value.numpy().astype(np.float64)
+    break_strain = s.beam_break_strain.numpy().astype(np.float64)
+    break_mode = s.beam_break_mode.numpy()
+    u = s.gear_u.numpy()[0].astype(np.float64)
+    phi = s.gear_phi.numpy()[0].astype(np.float64)
+    snap_step = s.sample_snapshot_step.numpy()
+    snap_u = s.snapshot_u.numpy().astype(np.float64)
+    snap_phi = s.snapshot_phi.numpy().astype(np.float64)
+    counters = solver.counters()
+    params = model.params
+    results = []
+    for k, info in enumerate(model.samples):
+        cells, beams = model.cell_slice(k), model.beam_slice(k)
+        steps = break_step[beams]
+        order = break_order(steps, break_value[beams])
+        num_snap = model.num_snapshots
+        taken = snap_step[k, :num_snap]
+        intact_at = np.array([(steps < 0) | (steps > t) if t >= 0 else np.zeros(len(steps), bool) for t in taken])
+        broken = int(counters["broken"][k])
+        attrs = {
+            "index": info.index,
+            "lattice_seed": info.lattice_seed,
+            "num_cells": info.num_cells,
+            "num_beams": info.num_beams,
+            "total_mass": float(model.lattices[k].total_mass),
+            "mean_beam_stiffness": info.mean_beam_stiffness,
+            "substrate_stiffness": info.substrate_stiffness,
+            "omega_max": info.omega_max,
+            "dt": info.dt,
+            "final_step": int(counters["step"][k]),
+            "final_strain": params.rate * info.dt * int(counters["load_step"][k]),
+            "final_damage": broken / info.num_beams,
+            "stop_reason": "d_max" if broken >= info.max_broken else "eps_max",
+        }
+        results.append(
+            RealisationResult(
+                attrs=attrs,
+                lattice=model.lattices[k],
+                breaks={
+                    "beam": order.astype(np.int64),
+                    "step": steps[order].astype(np.int64),
+                    "time": steps[order] * info.dt,
+                    "strain": break_strain[beams][order],
+                    "value": break_value[beams][order],
+                    "mode": break_mode[beams][order].astype(np.int8),
+                },
+                snapshots={
+                    "damage": np.asarray(params.snapshot_damages, dtype=float),
+                    "step": taken.astype(np.int64),
+                    "displacement": snap_u[:num_snap, cells],
+                    "rotation": snap_phi[:num_snap, cells],
+                    "intact": intact_at.reshape(num_snap, len(steps)),
+                },
+                final={"displacement": u[cells], "rotation": phi[cells], "intact": break_step[beams] < 0},
+            )
+        )
+    return results
+
+
+@dataclass
+class RunSummary:
+    """What a run did: its file, wall times and throughput."""
+
+    path: Path
+    wall_time: float
+    lattice_time: float
+    solve_time: float
+    cell_steps_per_second: float
+    final_damage: np.ndarray
+    final_strain: np.ndarray
+
+
+def run_ensemble(params: Params, output, *, progress: bool = True) -> RunSummary:
+    """Simulate ``params.samples`` realisations batched on ``params.device`` and write ``output``."""
+    import warp as wp
+
+    from .model import build_model
+    from .solver import Solver
+
+    start = time.perf_counter()
+    lattices, seeds = build_lattices(params)
+    model = build_model(lattices, params, lattice_seeds=seeds)
+    lattice_time = time.perf_counter() - start
+    solver = Solver(model)
+    stats = solver.run(progress=progress)
+    results = collect_results(model, solver)
+    wall = time.perf_counter() - start
+    attrs = {
+        "mode": "simulation",
+        "shrinkwarp_version": __version__,
+        "warp_version": wp.config.version,
+        "device": str(model.device),
+        "device_name": model.device.name,
+        "wall_time": wall,
+        "solve_time": stats["wall_time"],
+        "cell_steps_per_second": stats["cell_steps_per_second"],
+        "lattice_seed_rule": "numpy SeedSequence([seed, index]).generate_state(1, uint32)[0]",
+    }
+    path = write_run(output, params=params.to_dict(), attrs=attrs, realisations=results)
+    return RunSummary(
+        path=path,
+        wall_time=time.perf_counter() - start,
+        lattice_time=lattice_time,
+        solve_time=stats["wall_time"],
+        cell_steps_per_second=stats["cell_steps_per_second"],
+        final_damage=np.array([r.attrs["final_damage"] for r in results]),
+        final_strain=np.array([r.attrs["final_strain"] for r in results]),
+    )

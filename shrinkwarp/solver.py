@@ -1,0 +1,217 @@
+"""Solver: launches the step kernels over a Model and its State.
+
+One step is predict -> beam_forces -> correct -> check_breaking -> advance_samples ->
+capture_snapshots (see ``shrinkwarp.kernels.step``). Launch commands are recorded once; on
+CUDA a chunk of ``chunk_steps`` steps is captured as one graph and replayed, and the host looks at
+the per-sample counters only between chunks.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import warp as wp
+
+from .kernels.step import STEP_KERNELS
+from .state import State
+
+__all__ = ["Solver"]
+
+
+class Solver:
+    """Time integration of a batch of realisations.
+
+    Args:
+        model: The static arrays (``build_model``).
+        state: Initial state; a fresh (unstrained, resting) one by default.
+    """
+
+    def __init__(self, model, state: State | None = None):
+        self.model = model
+        self.state = state if state is not None else State(model)
+        self.kernels = STEP_KERNELS[model.scalar]
+        p = model.params
+        scalar = model.scalar
+        device = model.device
+        self.beam_force = wp.zeros(model.num_beams, dtype=model.vec2, device=device)
+        self.beam_torque = wp.zeros(model.num_beams, dtype=model.vec2, device=device)
+        self._damping = scalar(p.damping)
+        self._commands = self._record_commands(
+            contact_modulus=scalar(p.contact_modulus),
+            eps_th=scalar(p.eps_th),
+            theta_th=scalar(p.theta_th),
+            compression_breaks=int(p.compression_breaks),
+            breaking=int(p.breaking),
+        )
+        self._graph = None
+        self._graph_steps = 0
+
+    def _record_commands(self, *, contact_modulus, eps_th, theta_th, compression_breaks, breaking):
+        m, s, k = self.model, self.state, self.kernels
+        launch = lambda kernel, dim, inputs: wp.launch(  # noqa: E731
+            kernel, dim=dim, inputs=inputs, device=m.device, record_cmd=True
+        )
+        return [
+            launch(k.predict, m.num_cells, [m.cell_sample, s.sample_active, s.gear_u, s.gear_phi]),
+            launch(
+                k.beam_forces,
+                m.num_beams,
+                [
+                    m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
+                    m.beam_stiffness, m.beam_bending, s.beam_break_step, m.cell_vertex_start,
+                    m.cell_radius, m.vertex_local, s.sample_active, m.sample_rate_dt,
+                    s.sample_load_step, s.gear_u, s.gear_phi, contact_modulus,
+                    self.beam_force, self.beam_torque,
+                ],
+            ),
+            launch(
+                k.correct,
+                m.num_cells,
+                [
+                    m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry,
+                    s.sample_active, m.sample_dt, m.sample_substrate, self.beam_force,
+                    self.beam_torque, self._damping, s.gear_u, s.gear_phi,
+                ],
+            ),
+            launch(
+                k.check_breaking,
+                m.num_beams,
+                [
+                    m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
+                    s.sample_active, m.sample_rate_dt, s.sample_step, s.sample_load_step,
+                    s.gear_u, s.gear_phi, eps_th, theta_th, compression_breaks, breaking,
+                    s.beam_break_step, s.beam_break_value, s.beam_break_strain, s.beam_break_mode,
+                    s.sample_broken,
+                ],
+            ),
+            launch(
+                k.advance_samples,
+                m.num_samples,
+                [
+                    m.sample_max_broken, m.sample_max_load_step, s.sample_broken, s.sample_active,
+                    s.sample_step, s.sample_load_step, m.sample_snapshot_damage, s.sample_snapshot_step,
+                ],
+            ),
+            launch(
+                k.capture_snapshots,
+                m.num_cells,
+                [
+                    m.cell_sample, s.sample_step, s.sample_snapshot_step, s.gear_u, s.gear_phi,
+                    s.snapshot_u, s.snapshot_phi,
+                ],
+            ),
+        ]
+
+    # -- stepping ---------------------------------------------------------------------------
+
+    def step(self):
+        """One time step of every active realisation (eager launches)."""
+        for command in self._commands:
+            command.launch()
+
+    def simulate(self, steps: int, *, use_graph: bool | None = None):
+        """Advance ``steps`` steps; on CUDA replay a captured graph of that many steps."""
+        if use_graph is None:
+            use_graph = self.model.device.is_cuda
+        if not use_graph:
+            for _ in range(steps):
+                self.step()
+            return
+        if self._graph is None or self._graph_steps != steps:
+            with wp.ScopedCapture(device=self.model.device) as capture:
+                for _ in range(steps):
+                    self.step()
+            self._graph = capture.graph
+            self._graph_steps = steps
+        wp.capture_launch(self._graph)
+
+    def counters(self) -> dict:
+        """Per-sample step, loading step, broken count and active flag (host copies; synchronises)."""
+        s = self.state
+        return {
+            "step": s.sample_step.numpy(),
+            "load_step": s.sample_load_step.numpy(),
+            "broken": s.sample_broken.numpy(),
+            "active": s.sample_active.numpy().astype(bool),
+        }
+
+    def run(self, *, progress: bool = True, max_chunks: int | None = None) -> dict:
+        """Step until every realisation has stopped (d_max or eps_max); returns wall-time statistics.
+
+        A tqdm bar shows the shrinkage strain of the slowest realisation, the mean damage and
+        the steps per second.
+        """
+        from tqdm.auto import tqdm
+
+        m = self.model
+        chunk = m.params.chunk_steps
+        total_steps = int(max(s.max_load_step for s in m.samples))
+        num_beams = np.array([s.num_beams for s in m.samples])
+        rate_dt = np.array([m.params.rate * s.dt for s in m.samples])
+        bar = tqdm(total=total_steps, unit="step", disable=not progress, dynamic_ncols=True, leave=False)
+        start = time.perf_counter()
+        steps_done = 0
+        chunks = 0
+        try:
+            counters = self.counters()
+            while counters["active"].any():
+                self.simulate(chunk)
+                steps_done += chunk
+                chunks += 1
+                counters = self.counters()
+                strain = float(np.min(rate_dt * counters["load_step"]))
+                damage = float(np.mean(counters["broken"] / num_beams))
+                bar.set_postfix(strain=f"{strain:.4f}", damage=f"{damage:.3f}", active=int(counters["active"].sum()))
+                bar.update(min(chunk, total_steps - bar.n))
+                if max_chunks is not None and chunks >= max_chunks:
+                    break
+        finally:
+            bar.close()
+        wall = time.perf_counter() - start
+        return {
+            "wall_time": wall,
+            "steps": steps_done,
+            "cell_steps_per_second": float(np.sum(counters["step"] * [s.num_cells for s in m.samples]) / wall)
+            if wall > 0
+            else float("nan"),
+        }
+
+    # -- diagnostics ------------------------------------------------------------------------
+
+    def cell_loads(self):
+        """Force (N, 2) and torque (N,) on every cell at the current state, as ``correct`` sees them.
+
+        The state is taken as the predicted one; beams use l at load step ``sample_load_step + 1``.
+        """
+        m, s, k = self.model, self.state, self.kernels
+        self._commands[1].launch()  # beam_forces
+        force = wp.zeros(m.num_cells, dtype=m.vec2, device=m.device)
+        torque = wp.zeros(m.num_cells, dtype=m.scalar, device=m.device)
+        wp.launch(
+            k.cell_loads,
+            dim=m.num_cells,
+            inputs=[
+                m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry,
+                m.sample_dt, m.sample_substrate, self.beam_force, self.beam_torque, self._damping,
+                s.gear_u, s.gear_phi, force, torque,
+            ],
+            device=m.device,
+        )
+        return force.numpy().astype(np.float64), torque.numpy().astype(np.float64)
+
+    def beam_energies(self) -> np.ndarray:
+        """Elastic energy of every intact beam at the current state (float64 host array)."""
+        m, s = self.model, self.state
+        energy = wp.zeros(m.num_beams, dtype=m.scalar, device=m.device)
+        wp.launch(
+            self.kernels.beam_energy,
+            dim=m.num_beams,
+            inputs=[
+                m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length, m.beam_stiffness,
+                m.beam_bending, s.beam_break_step, m.sample_rate_dt, s.sample_load_step, s.gear_u,
+                s.gear_phi, energy,
+            ],
+            device=m.device,
+        )
+        return energy.numpy().astype(np.float64)

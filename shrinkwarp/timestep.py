@@ -1,0 +1,71 @@
+"""The fastest vibration of a lattice, which sets the time step (MODEL.md section 5).
+
+Gear-6 is stable only for omega dt below about 0.49, and the fastest modes of the layer are
+rotations of small cells. We assemble the linearised stiffness matrix K of the intact, unloaded
+lattice (beams + substrate springs; 3 degrees of freedom per cell) and bound the largest
+eigenvalue of M^-1/2 K M^-1/2 by Gershgorin's theorem: omega_max^2 <= max_i sum_j |K_ij| /
+sqrt(m_i m_j). The bound is safe (never below the true omega_max) and costs one sparse pass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["stiffness_matrix", "omega_max_bound"]
+
+
+def _beam_stiffness_blocks(lattice):
+    """Per-beam 6x6 stiffness over (u_ix, u_iy, phi_i, u_jx, u_jy, phi_j), linearised at rest."""
+    r0 = lattice.cell_centroid[lattice.beam_cells[:, 1]] - lattice.cell_centroid[lattice.beam_cells[:, 0]]
+    l0 = lattice.beam_rest_length
+    n = r0 / l0[:, None]
+    t = np.stack([-n[:, 1], n[:, 0]], axis=1)
+    nb = len(l0)
+    zeros = np.zeros(nb)
+    # Rows: stretch L - l0 = n.(u_j - u_i); bending angles Theta = phi - t.(u_j - u_i)/l0.
+    stretch = np.stack([-n[:, 0], -n[:, 1], zeros, n[:, 0], n[:, 1], zeros], axis=1)
+    psi = np.stack([-t[:, 0], -t[:, 1], zeros, t[:, 0], t[:, 1], zeros], axis=1) / l0[:, None]
+    e_i = np.zeros((nb, 6))
+    e_i[:, 2] = 1.0
+    e_j = np.zeros((nb, 6))
+    e_j[:, 5] = 1.0
+    g_i = e_i - psi
+    g_j = e_j - psi
+    stiffness = lattice.beam_stiffness
+    bending = 2.0 * lattice.beam_inertia / l0
+    outer = lambda a, b: np.einsum("bk,bl->bkl", a, b)  # noqa: E731
+    blocks = stiffness[:, None, None] * outer(stretch, stretch) + bending[:, None, None] * (
+        2.0 * outer(g_i, g_i) + outer(g_i, g_j) + outer(g_j, g_i) + 2.0 * outer(g_j, g_j)
+    )
+    return blocks
+
+
+def stiffness_matrix(lattice, substrate_stiffness: float):
+    """Sparse (3N, 3N) stiffness matrix of the intact lattice at rest, DOF order (x, y, phi) per cell."""
+    from scipy import sparse
+
+    blocks = _beam_stiffness_blocks(lattice)
+    i, j = lattice.beam_cells[:, 0], lattice.beam_cells[:, 1]
+    dofs = np.stack([3 * i, 3 * i + 1, 3 * i + 2, 3 * j, 3 * j + 1, 3 * j + 2], axis=1)
+    rows = np.repeat(dofs, 6, axis=1).ravel()
+    cols = np.tile(dofs, (1, 6)).ravel()
+    n = 3 * lattice.num_cells
+    k = sparse.coo_matrix((blocks.ravel(), (rows, cols)), shape=(n, n)).tocsr()
+    diag = np.zeros(n)
+    diag[0::3] = substrate_stiffness
+    diag[1::3] = substrate_stiffness
+    return k + sparse.diags(diag)
+
+
+def omega_max_bound(lattice, substrate_stiffness: float) -> float:
+    """Gershgorin upper bound of the largest angular frequency of the intact lattice."""
+    from scipy import sparse
+
+    k = stiffness_matrix(lattice, substrate_stiffness)
+    mass = np.empty(3 * lattice.num_cells)
+    mass[0::3] = lattice.cell_area
+    mass[1::3] = lattice.cell_area
+    mass[2::3] = lattice.cell_inertia
+    scale = sparse.diags(1.0 / np.sqrt(mass))
+    scaled = abs(scale @ k @ scale)
+    return float(np.sqrt(np.max(np.asarray(scaled.sum(axis=1)).ravel())))
