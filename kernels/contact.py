@@ -18,6 +18,10 @@ def make_contact_funcs(scalar):
     """Return ``contact_force`` for the floating-point type ``scalar``."""
     vec2 = wp.types.vector(2, scalar)
     mat22 = wp.types.matrix((2, 2), scalar)
+    # Relative tolerance (per unit edge length and lattice spacing) below which a point counts as
+    # lying on an edge's line. Former neighbours share an edge: at rest an outline segment runs
+    # along the other polygon's boundary, and rounding alone must not decide whether it is in.
+    on_line = 1e-5 if scalar == wp.float32 else 1e-12
 
     @wp.func
     def rotation(phi: scalar):
@@ -35,7 +39,10 @@ def make_contact_funcs(scalar):
         centre: vec2,
         rot: mat22,
     ):
-        """Parameter interval [t0, t1] of segment p->q inside the convex CCW polygon; t0 >= t1 if none."""
+        """Parameter interval [t0, t1] of segment p->q inside the convex CCW polygon; t0 >= t1 if none.
+
+        A segment that lies along one of the polygon's edges counts as outside.
+        """
         t0 = scalar(0.0)
         t1 = scalar(1.0)
         a = centre + rot * vertex_local[start + count - 1]
@@ -44,7 +51,10 @@ def make_contact_funcs(scalar):
             e = b - a
             fp = e[0] * (p[1] - a[1]) - e[1] * (p[0] - a[0])
             fq = e[0] * (q[1] - a[1]) - e[1] * (q[0] - a[0])
-            if fp < scalar(0.0) and fq < scalar(0.0):
+            tol = scalar(on_line) * wp.length(e)
+            if (fp < scalar(0.0) and fq < scalar(0.0)) or (wp.abs(fp) <= tol and wp.abs(fq) <= tol):
+                # outside, or running along this edge: a boundary segment shared by both outlines
+                # is left out of both, so the two contributions cancel exactly.
                 t1 = scalar(-1.0)
             elif fp < scalar(0.0):
                 t0 = wp.max(t0, fp / (fp - fq))

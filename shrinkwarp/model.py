@@ -126,7 +126,8 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, device=None) ->
                 substrate_stiffness=d_s,
                 omega_max=omega,
                 dt=float(dt),
-                max_broken=int(math.ceil(params.d_max * nb - 1e-9)),
+                # a lattice without beams (a test oscillator) never stops on damage
+                max_broken=int(math.ceil(params.d_max * nb - 1e-9)) if nb else np.iinfo(np.int32).max,
                 max_load_step=int(math.ceil(params.eps_max / (params.rate * dt) - 1e-9)),
                 snapshot_broken=tuple(int(math.ceil(d * nb - 1e-9)) for d in params.snapshot_damages),
             )

@@ -52,9 +52,9 @@ class Solver:
         launch = lambda kernel, dim, inputs: wp.launch(  # noqa: E731
             kernel, dim=dim, inputs=inputs, device=m.device, record_cmd=True
         )
-        return [
-            launch(k.predict, m.num_cells, [m.cell_sample, s.sample_active, s.gear_u, s.gear_phi]),
-            launch(
+        return {
+            "predict": launch(k.predict, m.num_cells, [m.cell_sample, s.sample_active, s.gear_u, s.gear_phi]),
+            "beam_forces": launch(
                 k.beam_forces,
                 m.num_beams,
                 [
@@ -65,7 +65,7 @@ class Solver:
                     self.beam_force, self.beam_torque,
                 ],
             ),
-            launch(
+            "correct": launch(
                 k.correct,
                 m.num_cells,
                 [
@@ -74,7 +74,7 @@ class Solver:
                     self.beam_torque, self._damping, s.gear_u, s.gear_phi,
                 ],
             ),
-            launch(
+            "check_breaking": launch(
                 k.check_breaking,
                 m.num_beams,
                 [
@@ -85,7 +85,7 @@ class Solver:
                     s.sample_broken,
                 ],
             ),
-            launch(
+            "advance_samples": launch(
                 k.advance_samples,
                 m.num_samples,
                 [
@@ -93,7 +93,7 @@ class Solver:
                     s.sample_step, s.sample_load_step, m.sample_snapshot_damage, s.sample_snapshot_step,
                 ],
             ),
-            launch(
+            "capture_snapshots": launch(
                 k.capture_snapshots,
                 m.num_cells,
                 [
@@ -101,14 +101,21 @@ class Solver:
                     s.snapshot_u, s.snapshot_phi,
                 ],
             ),
-        ]
+        }
 
     # -- stepping ---------------------------------------------------------------------------
 
     def step(self):
         """One time step of every active realisation (eager launches)."""
-        for command in self._commands:
-            command.launch()
+        for command in self._commands.values():
+            if command is not None:  # Warp records nothing for an empty launch (no beams)
+                command.launch()
+
+    def launch(self, name: str):
+        """Launch one kernel of the step by name (``predict``, ``beam_forces``, ``correct``,
+        ``check_breaking``, ``advance_samples``, ``capture_snapshots``); for tests and diagnostics."""
+        if self._commands[name] is not None:
+            self._commands[name].launch()
 
     def simulate(self, steps: int, *, use_graph: bool | None = None):
         """Advance ``steps`` steps; on CUDA replay a captured graph of that many steps."""
@@ -185,7 +192,7 @@ class Solver:
         The state is taken as the predicted one; beams use l at load step ``sample_load_step + 1``.
         """
         m, s, k = self.model, self.state, self.kernels
-        self._commands[1].launch()  # beam_forces
+        self.launch("beam_forces")
         force = wp.zeros(m.num_cells, dtype=m.vec2, device=m.device)
         torque = wp.zeros(m.num_cells, dtype=m.scalar, device=m.device)
         wp.launch(

@@ -1,0 +1,41 @@
+"""Small builders shared by the tests."""
+
+import numpy as np
+
+from shrinkwarp.lattice import build_lattice
+from shrinkwarp.model import build_model
+from shrinkwarp.params import Params
+from shrinkwarp.solver import Solver
+
+
+def make_solver(radius=4.0, *, samples=1, seeds=None, device="cpu", **params):
+    """A Solver over ``samples`` small lattices (seeds 0, 1, ... unless given)."""
+    params.setdefault("snapshot_damages", ())
+    p = Params(radius=radius, samples=samples, device=device, **params)
+    seeds = list(range(samples)) if seeds is None else seeds
+    lattices = [build_lattice(radius, delta=p.delta, seed=s) for s in seeds]
+    return Solver(build_model(lattices, p))
+
+
+def beam_vectors(solver):
+    """Host float64 copies of the static beam arrays of a solver's model."""
+    m = solver.model
+    cells = m.beam_cells.numpy().astype(np.int64)
+    centroid = np.concatenate([lat.cell_centroid for lat in m.lattices])
+    r0 = centroid[cells[:, 1]] - centroid[cells[:, 0]]
+    width = np.concatenate([lat.beam_width for lat in m.lattices])
+    return cells, centroid, r0, np.linalg.norm(r0, axis=1), width
+
+
+def set_state(solver, u, phi, *, load_step=0, velocity=None, omega=None):
+    """Put displacements/rotations (and velocities) into the solver's state at a given load step."""
+    m = solver.model
+    dt = np.repeat([s.dt for s in m.samples], [s.num_cells for s in m.samples])
+    solver.state.set_configuration(u, phi, velocity, omega, dt)
+    solver.state.sample_load_step.assign(np.full(m.num_samples, load_step, dtype=np.int32))
+
+
+def strain_at(solver, load_step):
+    """Shrinkage strain of sample 0 after ``load_step`` loading steps."""
+    info = solver.model.samples[0]
+    return solver.model.params.rate * info.dt * load_step

@@ -1,0 +1,110 @@
+"""Whole runs: batching does not change a realisation, runs repeat exactly, files are complete."""
+
+import h5py
+import numpy as np
+import pytest
+
+from shrinkwarp.io import open_run, RunFileError
+from shrinkwarp.params import Params
+from shrinkwarp.run import run_ensemble
+
+FAST = dict(radius=5.0, rate=1e-3, d_max=0.2, snapshot_damages=(0.05, 0.1), chunk_steps=200)
+
+
+def _datasets(path):
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+@pytest.fixture(scope="module")
+def batch_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("run") / "batch.h5"
+    run_ensemble(Params(samples=4, seed=7, **FAST), path, progress=False)
+    return path
+
+
+def test_realisation_alone_equals_realisation_in_batch(batch_file, tmp_path):
+    alone = tmp_path / "alone.h5"
+    run_ensemble(Params(samples=1, seed=7, first_sample=2, **FAST), alone, progress=False)
+    batch, single = _datasets(batch_file), _datasets(alone)
+    group = "realisations/00002/"
+    keys = [k for k in single if k.startswith(group)]
+    assert len(keys) > 20
+    assert len(single[group + "breaks/beam"]) > 0
+    for key in keys:
+        np.testing.assert_array_equal(batch[key], single[key], err_msg=key)
+
+
+def test_same_seed_same_file_contents(batch_file, tmp_path):
+    again = tmp_path / "again.h5"
+    run_ensemble(Params(samples=4, seed=7, **FAST), again, progress=False)
+    first, second = _datasets(batch_file), _datasets(again)
+    assert first.keys() == second.keys()
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    with h5py.File(batch_file) as f, h5py.File(again) as g:
+        assert f.attrs["params_json"] == g.attrs["params_json"]
+
+
+def test_file_layout_and_break_log(batch_file):
+    with open_run(batch_file) as f:
+        assert f.attrs["complete"] and f.attrs["mode"] == "simulation"
+        assert f.attrs["radius"] == 5.0 and f.attrs["samples"] == 4 and f.attrs["dt"] == "auto"
+        assert len(f["realisations"]) == 4
+        for name in f["realisations"]:
+            g = f["realisations"][name]
+            nb = g.attrs["num_beams"]
+            breaks = g["breaks"]
+            step, value, beam = breaks["step"][()], breaks["value"][()], breaks["beam"][()]
+            assert len(beam) == len(np.unique(beam)) >= np.ceil(0.2 * nb)
+            assert g.attrs["final_damage"] == pytest.approx(len(beam) / nb)
+            assert g.attrs["stop_reason"] == "d_max"
+            # break order: step ascending, then criterion value descending
+            same = step[1:] == step[:-1]
+            assert np.all(np.diff(step) >= 0) and np.all(value[1:][same] <= value[:-1][same])
+            assert np.all(value >= 1.0)
+            assert np.allclose(breaks["time"][()], step * g.attrs["dt"])
+            assert np.all(np.isin(breaks["mode"][()], (1, 2)))
+            assert np.all(np.diff(breaks["strain"][()]) >= 0)
+            # snapshots: taken at the first step at which the damage reached the requested value
+            snaps = g["snapshots"]
+            for s, d in enumerate(snaps["damage"][()]):
+                t = snaps["step"][s]
+                intact = snaps["intact"][s]
+                assert t in step and np.sum(step <= t) == nb - intact.sum()
+                assert (nb - intact.sum()) / nb >= d > np.sum(step < t) / nb
+                assert np.abs(snaps["displacement"][s]).max() > 0
+            assert np.array_equal(g["final/intact"][()], ~np.isin(np.arange(nb), beam))
+
+
+def test_open_run_rejects_foreign_and_unfinished_files(tmp_path):
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f["x"] = 1
+    with pytest.raises(RunFileError, match="not a shrinkwarp run"):
+        open_run(foreign)
+    unfinished = tmp_path / "unfinished.h5"
+    with h5py.File(unfinished, "w") as f:
+        f.attrs["format"] = "shrinkwarp.run"
+        f.attrs["complete"] = False
+    with pytest.raises(RunFileError, match="did not finish"):
+        open_run(unfinished)
+    truncated = tmp_path / "truncated.h5"
+    truncated.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 10)
+    with pytest.raises(RunFileError, match="not an HDF5 file"):
+        open_run(truncated)
+
+
+def test_crash_during_write_leaves_no_finished_looking_file(tmp_path, monkeypatch):
+    import shrinkwarp.io as io
+
+    def explode(*args, **kwargs):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(io.json, "dumps", explode)
+    out = tmp_path / "crash.h5"
+    with pytest.raises(RuntimeError):
+        run_ensemble(Params(samples=1, **FAST), out, progress=False)
+    assert not out.exists() and not (tmp_path / "crash.h5.tmp").exists()
