@@ -42,6 +42,9 @@ FLAGS = {
 }
 
 
+_FLAG_OF = {name: flag for flag, (name, _, _) in FLAGS.items()}
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
         raise ParameterError("arguments", "valid options (see --help)", message)
@@ -101,14 +104,12 @@ def _params_from_args(args) -> tuple[Params, bool]:
 
 
 def _check_device(name: str):
-    import warp as wp
+    from .device import available_devices
 
-    wp.config.quiet = True
-    wp.init()
-    available = [str(d) for d in wp.get_devices()]
+    available = available_devices()
     alias = "cuda:0" if name == "cuda" else name
     if alias not in available:
-        raise ParameterError("device", f"one of {', '.join(available)}", name)
+        raise ParameterError("device", f"one of {', '.join(available)} on this machine", name)
 
 
 def _cmd_run(args) -> int:
@@ -143,7 +144,9 @@ def main(argv=None) -> int:
         if args.command == "run":
             return _cmd_run(args)
     except ParameterError as exc:
-        print(f"shrinkwarp: error: {exc}", file=sys.stderr)
+        flag = _FLAG_OF.get(exc.name)
+        where = f"{flag} ({exc.name}): " if flag and flag.lstrip("-") != exc.name else f"{flag or exc.name}: "
+        print(f"shrinkwarp: error: {where}{str(exc).split(': ', 1)[1]}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("shrinkwarp: interrupted", file=sys.stderr)

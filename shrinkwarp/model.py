@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .device import init_warp
 from .params import Params
 from .timestep import omega_max_bound
 
@@ -98,6 +99,7 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, device=None) ->
     time step is ``params.dt`` or ``params.c_dt / omega_max`` of its own lattice, so a
     realisation behaves the same whatever else is in the batch.
     """
+    init_warp()
     device = wp.get_device(device if device is not None else params.device)
     np_scalar = np.float64 if params.precision == "float64" else np.float32
     scalar = wp.float64 if params.precision == "float64" else wp.float32

@@ -79,7 +79,12 @@ class Params:
     chunk_steps: int = 500
 
     def __post_init__(self):
-        object.__setattr__(self, "snapshot_damages", tuple(float(d) for d in self.snapshot_damages))
+        damages = self.snapshot_damages
+        if isinstance(damages, (str, bytes)) or not hasattr(damages, "__iter__"):
+            raise ParameterError("snapshot_damages", "a list of numbers in (0, 1]", damages)
+        for d in damages:
+            _check_real(d, "snapshot_damages", "a list of numbers in (0, 1]", lambda v: 0 < v <= 1)
+        object.__setattr__(self, "snapshot_damages", tuple(float(d) for d in damages))
         _check_real(self.radius, "radius", "a number > 0", lambda v: v > 0)
         _check_int(self.samples, "samples", "an integer >= 1", lambda v: v >= 1)
         _check_int(self.seed, "seed", "an integer >= 0", lambda v: v >= 0)
@@ -96,8 +101,6 @@ class Params:
         _check_real(self.contact_modulus, "contact_modulus", "a number >= 0", lambda v: v >= 0)
         _check_real(self.d_max, "d_max", "in (0, 1]", lambda v: 0 < v <= 1)
         _check_real(self.eps_max, "eps_max", "in (0, 1)", lambda v: 0 < v < 1)
-        for d in self.snapshot_damages:
-            _check_real(d, "snapshot_damages", "values in (0, 1]", lambda v: 0 < v <= 1)
         for name in ("compression_breaks", "breaking"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(name, "true or false", getattr(self, name))
@@ -143,8 +146,8 @@ def load_config(path: str | Path) -> dict:
             data = tomllib.load(fh)
     except OSError as exc:
         raise ParameterError("config", "a readable TOML file", f"{path}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError("config", "valid TOML", f"{path}: {exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError("config", "a valid UTF-8 TOML file", f"{path}: {exc}") from None
     if "run" in data and isinstance(data["run"], dict):
         data = {**{k: v for k, v in data.items() if k != "run"}, **data["run"]}
     config = {}

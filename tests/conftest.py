@@ -3,8 +3,9 @@
 import pytest
 import warp as wp
 
-wp.config.quiet = True
-wp.init()
+from shrinkwarp.device import init_warp
+
+init_warp()
 
 DEVICES = ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
 
