@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .fragments import fragment_labels
+from .analysis.fragments import fragment_labels
 
 __all__ = ["deformed_polygons", "draw_pattern", "plot_run_patterns"]
 

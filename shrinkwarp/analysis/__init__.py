@@ -1,0 +1,1 @@
+"""Post-processing of shrinkwarp runs: fragments, ensembles, distributions, scaling."""

@@ -1,0 +1,137 @@
+"""Ensemble averages over realisations on a common damage grid, and the critical damage d_c(R).
+
+Every realisation's fragment history is a step function of damage; it is sampled on one grid
+(``0, step, 2 step, ...`` up to the smallest final damage of the ensemble, so that every point
+averages all K realisations) and averaged with its standard error. d_c(R) is the position of the
+maximum of <M_av>(d), refined by a parabola through the highest grid point and its neighbours,
+with a bootstrap error over realisations (MODEL.md section 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fragments import FragmentHistory
+
+__all__ = ["EnsembleCurves", "ensemble_curves", "peak_position", "CriticalDamage", "critical_damage"]
+
+CURVES = ("m_max", "m_second", "m_av", "m_av_m0", "n_fragments")
+
+
+@dataclass(frozen=True)
+class EnsembleCurves:
+    """Ensemble means and standard errors on a damage grid.
+
+    Attributes:
+        damage: (G,) grid.
+        samples: number of realisations averaged (K).
+        m_max, m_second: <M_max>/M0 and <M_max^2nd>/M0.
+        m_av: <M_av> in units of the mean cell mass (the quantity of the scaling analysis).
+        m_av_m0: <M_av>/M0 (the paper's Fig. 5).
+        n_fragments: mean number of fragments.
+        errors: name -> (G,) standard error of the mean of each curve.
+    """
+
+    damage: np.ndarray
+    samples: int
+    m_max: np.ndarray
+    m_second: np.ndarray
+    m_av: np.ndarray
+    m_av_m0: np.ndarray
+    n_fragments: np.ndarray
+    errors: dict
+
+
+def _sampled(histories, grid) -> dict:
+    """Per-realisation curves on the grid: name -> (K, G)."""
+    rows = {name: [] for name in CURVES}
+    for h in histories:
+        at = h.at(grid)
+        rows["m_max"].append(at["m_max"] / h.total_mass)
+        rows["m_second"].append(at["m_second"] / h.total_mass)
+        rows["m_av"].append(at["m_av"] / h.mean_cell_mass)
+        rows["m_av_m0"].append(at["m_av"] / h.total_mass)
+        rows["n_fragments"].append(at["n_fragments"])
+    return {name: np.array(values) for name, values in rows.items()}
+
+
+def damage_grid(histories, step: float) -> np.ndarray:
+    """Grid 0, step, ... up to the smallest final damage of the ensemble."""
+    if not histories:
+        raise ValueError("no realisations to average")
+    if not (0 < step < 1):
+        raise ValueError(f"step must be in (0, 1), got {step}")
+    top = min(h.final_damage for h in histories)
+    return np.arange(0.0, top + 0.5 * step, step)[: int(np.floor(top / step + 1e-9)) + 1]
+
+
+def ensemble_curves(histories: list[FragmentHistory], *, step: float = 0.002) -> EnsembleCurves:
+    """Average the fragment histories of K realisations on a damage grid of spacing ``step``."""
+    grid = damage_grid(histories, step)
+    per = _sampled(histories, grid)
+    k = len(histories)
+    means = {name: v.mean(axis=0) for name, v in per.items()}
+    errors = {name: (v.std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(len(grid), np.nan)) for name, v in per.items()}
+    return EnsembleCurves(damage=grid, samples=k, errors=errors, **means)
+
+
+def peak_position(x: np.ndarray, y: np.ndarray) -> float:
+    """Position of the maximum of y(x), refined by the parabola through the top point and its neighbours."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if len(x) < 3 or len(x) != len(y) or not np.all(np.isfinite(y)):
+        raise ValueError("peak_position needs at least 3 finite points of equal-length x and y")
+    k = int(np.argmax(y))
+    if k == 0 or k == len(y) - 1:
+        return float(x[k])  # maximum on the edge: no bracket to refine
+    x0, x1, x2 = x[k - 1 : k + 2]
+    y0, y1, y2 = y[k - 1 : k + 2]
+    denom = (x0 - x1) * (x0 - x2) * (x1 - x2)
+    a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / denom
+    b = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / denom
+    if a >= 0:
+        return float(x1)
+    return float(np.clip(-b / (2 * a), x0, x2))
+
+
+@dataclass(frozen=True)
+class CriticalDamage:
+    """d_c from the maximum of <M_av> and, for comparison, the maximum of <M_max^2nd>.
+
+    Errors are bootstrap standard deviations over realisations (``n_boot`` resamples).
+    """
+
+    d_c: float
+    d_c_err: float
+    d_second: float
+    d_second_err: float
+    peak_m_av: float
+    n_boot: int
+    boot_d_c: np.ndarray
+
+
+def critical_damage(histories, *, step: float = 0.002, n_boot: int = 200, seed: int = 0) -> CriticalDamage:
+    """d_c(R) with a bootstrap over realisations."""
+    grid = damage_grid(histories, step)
+    per = _sampled(histories, grid)
+    m_av, m_second = per["m_av"], per["m_second"]
+    d_c = peak_position(grid, m_av.mean(axis=0))
+    d_second = peak_position(grid, m_second.mean(axis=0))
+    rng = np.random.default_rng(seed)
+    k = len(histories)
+    boot_c, boot_s = np.empty(n_boot), np.empty(n_boot)
+    for b in range(n_boot):
+        pick = rng.integers(0, k, k)
+        boot_c[b] = peak_position(grid, m_av[pick].mean(axis=0))
+        boot_s[b] = peak_position(grid, m_second[pick].mean(axis=0))
+    spread = (lambda v: float(np.std(v, ddof=1))) if n_boot > 1 else (lambda v: float("nan"))
+    return CriticalDamage(
+        d_c=d_c,
+        d_c_err=spread(boot_c),
+        d_second=d_second,
+        d_second_err=spread(boot_s),
+        peak_m_av=float(m_av.mean(axis=0).max()),
+        n_boot=n_boot,
+        boot_d_c=boot_c,
+    )
