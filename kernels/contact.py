@@ -111,6 +111,19 @@ def make_contact_funcs(scalar):
         return area2, moment6, crossings, c0, c1
 
     @wp.func
+    def extent(
+        vertex_local: wp.array(dtype=vec2), start: int, count: int, centre: vec2, rot: mat22, axis: vec2
+    ):
+        """Smallest and largest projection of a polygon's vertices on ``axis``."""
+        lo = wp.dot(centre + rot * vertex_local[start], axis)
+        hi = lo
+        for k in range(1, count):
+            p = wp.dot(centre + rot * vertex_local[start + k], axis)
+            lo = wp.min(lo, p)
+            hi = wp.max(hi, p)
+        return lo, hi
+
+    @wp.func
     def contact_force(
         vertex_local: wp.array(dtype=vec2),
         start_i: int,
@@ -123,16 +136,27 @@ def make_contact_funcs(scalar):
         phi_j: scalar,
         l0: scalar,
         modulus: scalar,
+        edge_normal: vec2,
     ):
         """Repulsion E_c A_ov / l0 between cells i and j (force on j, torques on i and j).
 
         ``x_i``, ``x_j`` are the current centroids in any common frame (the caller uses cell i's rest
-        centroid as origin, so that float32 keeps the overlap accurate). The force acts at the
+        centroid as origin, so that float32 keeps the overlap accurate); ``edge_normal`` is the unit
+        normal of the cells' shared edge at rest, pointing from i to j. The force acts at the
         centroid of the overlap along the chord normal (or the centroid line when the outlines do
         not cross in exactly two points), oriented from i towards j.
         """
         rot_i = rotation(phi_i)
         rot_j = rotation(phi_j)
+        zero2 = vec2(scalar(0.0), scalar(0.0))
+        # Cheap rejection first (separating axis): former neighbours that a crack has pulled apart
+        # are separated along the normal of their former shared edge, turned with cell i. Most
+        # broken beams end here, without the n_i * n_j edge clipping.
+        axis = rot_i * edge_normal
+        lo_i, hi_i = extent(vertex_local, start_i, count_i, x_i, rot_i, axis)
+        lo_j, hi_j = extent(vertex_local, start_j, count_j, x_j, rot_j, axis)
+        if hi_i <= lo_j:
+            return zero2, scalar(0.0), scalar(0.0)
         a2_i, m6_i, crossings, c0, c1 = outline_in_other(
             vertex_local, start_i, count_i, x_i, rot_i, start_j, count_j, x_j, rot_j
         )
@@ -140,7 +164,6 @@ def make_contact_funcs(scalar):
             vertex_local, start_j, count_j, x_j, rot_j, start_i, count_i, x_i, rot_i
         )
         area2 = a2_i + a2_j
-        zero2 = vec2(scalar(0.0), scalar(0.0))
         if area2 <= scalar(0.0):
             return zero2, scalar(0.0), scalar(0.0)
         centroid = (m6_i + m6_j) / (scalar(3.0) * area2)

@@ -92,6 +92,7 @@ def make_step_kernels(scalar):
         beam_stiffness: wp.array(dtype=scalar),
         beam_bending: wp.array(dtype=scalar),
         beam_break_step: wp.array(dtype=int),
+        beam_edge_normal: wp.array(dtype=vec2),
         cell_vertex_start: wp.array(dtype=int),
         cell_radius: wp.array(dtype=scalar),
         vertex_local: wp.array(dtype=vec2),
@@ -154,6 +155,7 @@ def make_step_kernels(scalar):
             gear_phi[0, j],
             beam_rest_length[b],
             contact_modulus,
+            beam_edge_normal[b],
         )
         beam_force[b] = f
         beam_torque[b] = vec2(ti, tj)

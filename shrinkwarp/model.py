@@ -49,7 +49,8 @@ class Model:
 
     Beam arrays (length N_B): ``beam_cells`` (N_B, 2), ``beam_sample``, ``beam_rest_vector``
     (c_j - c_i), ``beam_rest_length`` (l0), ``beam_stiffness`` (D_b = E S0 h / l0),
-    ``beam_bending`` (2 E I / l0 with I = h S0^3 / 12).
+    ``beam_bending`` (2 E I / l0 with I = h S0^3 / 12), ``beam_edge_normal`` (unit normal of the
+    shared edge at rest, from i to j: the separating axis tried first by the contact test).
 
     Sample arrays (length K): ``sample_dt``, ``sample_substrate`` (D_s), ``sample_rate_dt``
     (s dt, the strain per loading step), ``sample_max_broken`` (beams broken at d_max),
@@ -156,6 +157,7 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, device=None) ->
         parts["beam_rest_length"].append(lat.beam_rest_length)
         parts["beam_stiffness"].append(lat.beam_stiffness)
         parts["beam_bending"].append(2.0 * lat.beam_inertia / lat.beam_rest_length)
+        parts["beam_edge_normal"].append(_edge_normals(lat))
         cell_offset += n
         beam_offset += nb
         vertex_offset += len(local)
@@ -198,4 +200,14 @@ _ARRAY_NAMES = {
     "beam_rest_length": (None, "scalar"),
     "beam_stiffness": (None, "scalar"),
     "beam_bending": (None, "scalar"),
+    "beam_edge_normal": (None, "vec2"),
 }
+
+
+def _edge_normals(lat) -> np.ndarray:
+    """Unit normal of each beam's shared Voronoi edge at rest, oriented from cell i to cell j."""
+    edge = lat.beam_edge[:, 1] - lat.beam_edge[:, 0]
+    normal = np.stack([-edge[:, 1], edge[:, 0]], axis=1)
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    r0 = lat.cell_centroid[lat.beam_cells[:, 1]] - lat.cell_centroid[lat.beam_cells[:, 0]]
+    return normal * np.sign(np.sum(normal * r0, axis=1))[:, None]

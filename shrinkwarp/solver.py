@@ -59,7 +59,7 @@ class Solver:
                 m.num_beams,
                 [
                     m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
-                    m.beam_stiffness, m.beam_bending, s.beam_break_step, m.cell_vertex_start,
+                    m.beam_stiffness, m.beam_bending, s.beam_break_step, m.beam_edge_normal, m.cell_vertex_start,
                     m.cell_radius, m.vertex_local, s.sample_active, m.sample_rate_dt,
                     s.sample_load_step, s.gear_u, s.gear_phi, contact_modulus,
                     self.beam_force, self.beam_torque,
