@@ -1,4 +1,4 @@
-"""Command line: ``shrinkwarp run``.
+"""Command line: ``shrinkwarp run``, ``shrinkwarp percolate``, ``shrinkwarp analyze``.
 
 Bad input exits with status 2 and one line naming the parameter and its accepted range.
 """
@@ -64,6 +64,7 @@ def _convert(flag: str, kind, text: str):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="shrinkwarp", description="Shrinkage-induced fragmentation of thin layers (NVIDIA Warp).")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub.add_parser("bench", help="benchmark the solver (see `shrinkwarp bench --help`)", add_help=False)
     run = sub.add_parser(
         "run",
         help="simulate an ensemble and write an HDF5 file (no flags: a small CPU demo)",
@@ -77,6 +78,32 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-plot", action="store_true", help="do not write the PNG of the final crack pattern")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--no-breaking", action="store_true", help="disable breaking (elastic run)")
+
+    perc = sub.add_parser(
+        "percolate",
+        help="bond percolation on the same lattices (random break order), same file layout",
+        description="Break the beams of the simulation's lattices in a uniformly random order: the bond-percolation "
+        "reference. Writes a run file (mode 'percolation') that every analysis reads unchanged.",
+    )
+    for flag in ("--radius", "--samples", "--seed", "--first-sample", "--disorder"):
+        name, _, text = FLAGS[flag]
+        perc.add_argument(flag, dest=name, metavar=name.upper(), default=None, help=text)
+    perc.add_argument("--d-max", dest="d_max", metavar="D_MAX", default="0.9", help="break beams up to this damage (default 0.9)")
+    perc.add_argument("-o", "--output", type=Path, default=Path("shrinkwarp_percolation.h5"), help="output HDF5 file")
+    perc.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    ana = sub.add_parser(
+        "analyze",
+        help="ensemble curves, d_c and p(m) fits of a run file -> statistics HDF5 + PNGs",
+        description="Fragment history of every realisation, ensemble averages on a damage grid, d_c(R) with a "
+        "bootstrap error, and mass distributions with log-normal and power-law fits.",
+    )
+    ana.add_argument("run_file", type=Path, help="a run file written by `shrinkwarp run` or `shrinkwarp percolate`")
+    ana.add_argument("-o", "--output", type=Path, default=None, help="statistics file (default: RUN_stats.h5)")
+    ana.add_argument("--step", default="0.002", help="damage grid spacing (default 0.002)")
+    ana.add_argument("--bootstrap", default="200", help="bootstrap resamples for the error of d_c (default 200)")
+    ana.add_argument("--pm-damages", default=None, help="comma-separated damages for p(m) (default 0.5, 1, 1.5 x d_c)")
+    ana.add_argument("--no-plot", action="store_true", help="no PNGs")
     return parser
 
 
@@ -117,8 +144,7 @@ def _cmd_run(args) -> int:
     from .run import run_ensemble
 
     params, demo = _params_from_args(args)
-    if args.output.parent and not args.output.parent.exists():
-        raise ParameterError("output", "a path in an existing directory", str(args.output))
+    _check_output(args.output)
     if demo:
         print(
             f"shrinkwarp: demo run {DEMO} on {params.device} (fast loading, not quasi-static); "
@@ -137,12 +163,88 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _number(text, name, kind, accepted, ok):
+    try:
+        value = kind(text)
+    except ValueError:
+        raise ParameterError(name, accepted, text) from None
+    if not ok(value):
+        raise ParameterError(name, accepted, text)
+    return value
+
+
+def _cmd_percolate(args) -> int:
+    from .percolation import run_percolation
+
+    values = {}
+    for flag in ("--radius", "--samples", "--seed", "--first-sample", "--disorder", "--d-max"):
+        name, kind, _ = FLAGS[flag]
+        text = getattr(args, name)
+        if text is not None:
+            values[name] = _convert(flag, kind, text)
+    params = Params(**values)
+    _check_output(args.output)
+    path = run_percolation(params, args.output, progress=not args.quiet)
+    print(f"wrote {path}: {params.samples} percolation realisations, R = {params.radius:g}, up to d = {params.d_max:g}")
+    return 0
+
+
+def _cmd_analyze(args) -> int:
+    from .analysis.stats import analyze_run, write_stats
+
+    step = _number(args.step, "step", float, "a number in (0, 0.1]", lambda v: 0 < v <= 0.1)
+    n_boot = _number(args.bootstrap, "bootstrap", int, "an integer >= 2", lambda v: v >= 2)
+    pm = None
+    if args.pm_damages is not None:
+        pm = [_number(t, "pm_damages", float, "comma-separated numbers in (0, 1]", lambda v: 0 < v <= 1)
+              for t in args.pm_damages.split(",") if t.strip()]
+    output = args.output or args.run_file.with_name(args.run_file.stem + "_stats.h5")
+    _check_output(output)
+    analysis = analyze_run(args.run_file, step=step, n_boot=n_boot, pm_damages=pm)
+    write_stats(analysis, output)
+    crit = analysis.critical
+    print(
+        f"wrote {output}: {analysis.curves.samples} realisations, d_c = {crit.d_c:.4f} +- {crit.d_c_err:.4f} "
+        f"(max of <M_av>), max of <M_max^2nd> at {crit.d_second:.4f} +- {crit.d_second_err:.4f}"
+    )
+    for d in analysis.skipped_damages:
+        print(f"p(m) at d = {d:.4f} skipped: beyond the smallest final damage {analysis.curves.damage[-1]:.4f}")
+    for entry in analysis.distributions:
+        if "fit_error" in entry:
+            print(f"p(m) at d = {entry['damage']:.4f}: histogram only, no fit ({entry['fit_error']})")
+    if not args.no_plot:
+        from .plotting import plot_analysis
+
+        for png in plot_analysis(analysis, output.with_suffix("")):
+            print(f"wrote {png}")
+    return 0
+
+
+def _check_output(path: Path):
+    if path.parent and not path.parent.exists():
+        raise ParameterError("output", "a path in an existing directory", str(path))
+
+
 def main(argv=None) -> int:
+    from .io import RunFileError
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:  # the benchmark has its own parser (shrinkwarp.bench)
+        from .bench import main as bench_main
+
+        return bench_main(argv[1:])
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "percolate":
+            return _cmd_percolate(args)
+        if args.command == "analyze":
+            return _cmd_analyze(args)
+    except RunFileError as exc:
+        print(f"shrinkwarp: error: {exc}", file=sys.stderr)
+        return 2
     except ParameterError as exc:
         flag = _FLAG_OF.get(exc.name)
         where = f"{flag} ({exc.name}): " if flag and flag.lstrip("-") != exc.name else f"{flag or exc.name}: "

@@ -75,3 +75,96 @@ def plot_run_patterns(run_file, png_path, *, max_panels=4, scale=1.0):
         fig.savefig(png_path, dpi=130)
         plt.close(fig)
     return png_path
+
+
+def plot_analysis(analysis, prefix) -> list:
+    """Quick-look PNGs of an analysis: ``PREFIX_curves.png``, ``PREFIX_pm.png``, ``PREFIX_pattern.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .analysis.fragments import labels_at_damage
+    from .io import open_run
+
+    prefix = str(prefix)
+    c, crit, run = analysis.curves, analysis.critical, analysis.run
+    title = f"{run.attrs.get('mode', 'simulation')}, R = {run.params.get('radius', '?')}, K = {c.samples}"
+    if run.attrs.get("mode") == "simulation":
+        title += f", D_s/<D_b> = {run.params.get('adhesion')}"
+    written = []
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for name, label in (("m_max", "<M_max>/M0"), ("m_second", "<M_max^2nd>/M0"), ("m_av_m0", "<M_av>/M0")):
+        y, e = getattr(c, name), c.errors[name]
+        ax1.plot(c.damage, y, label=label)
+        ax1.fill_between(c.damage, y - e, y + e, alpha=0.3)
+    ax1.set_yscale("log")
+    ax1.set_ylim(bottom=max(1e-5, 0.3 / max(1, np.mean([h.num_cells for h in run.histories]))))
+    ax1.set_xlabel("damage d")
+    ax1.legend(fontsize=8)
+    ax2.plot(c.damage, c.m_av, color="C2")
+    ax2.fill_between(c.damage, c.m_av - c.errors["m_av"], c.m_av + c.errors["m_av"], color="C2", alpha=0.3)
+    ax2.set_xlabel("damage d")
+    ax2.set_ylabel("<M_av> (mean cell masses)")
+    for ax in (ax1, ax2):
+        ax.axvline(crit.d_c, color="k", ls="--", lw=0.8)
+        ax.axvline(crit.d_second, color="C1", ls=":", lw=0.8)
+    ax2.set_title(f"d_c = {crit.d_c:.4f} +- {crit.d_c_err:.4f}; max of M_2nd at {crit.d_second:.4f}", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    written.append(f"{prefix}_curves.png")
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+
+    if analysis.distributions:
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        for k, entry in enumerate(analysis.distributions):
+            h = entry["histogram"]
+            ok = h.counts > 0
+            colour = f"C{k}"
+            ax.errorbar(h.centres[ok], h.density[ok], h.density_err[ok], fmt="o", ms=3, color=colour,
+                        label=f"d = {entry['damage']:.3f}")
+            comp = entry.get("comparison")
+            if comp is not None:
+                lo = comp.m_min
+                hi = comp.m_max if comp.m_max is not None else h.edges[-1]
+                m = np.geomspace(lo, hi, 100)
+                # fits are normalised on their range: scale to the fraction of all masses inside it
+                frac = comp.n / h.n_total
+                ax.plot(m, frac * comp.power_law.pdf(m), color=colour, ls="--", lw=1,
+                        label=f"tau = {comp.power_law.tau:.2f}")
+                ax.plot(m, frac * comp.lognormal.pdf(m), color=colour, ls="-", lw=1,
+                        label=f"log-normal ({comp.preferred} preferred)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("fragment mass m (mean cell masses)")
+        ax.set_ylabel("p(m)")
+        ax.legend(fontsize=7)
+        ax.set_title(title, fontsize=9)
+        fig.tight_layout()
+        written.append(f"{prefix}_pm.png")
+        fig.savefig(written[-1], dpi=120)
+        plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    real = run.realisations[0]
+    labels = labels_at_damage(real["beam_cells"], real["break_order"], len(real["cell_area"]), crit.d_c)
+    with open_run(run.path) as f:
+        lat = f["realisations"][real["name"]]["lattice"]
+        centroid = lat["cell_centroid"][()]
+        polys = deformed_polygons(centroid, lat["cell_vertex_start"][()], lat["vertex_position"][()])
+    from matplotlib.collections import PolyCollection
+
+    colours = np.random.default_rng(0).random((labels.max() + 1, 3)) * 0.75 + 0.2
+    ax.add_collection(PolyCollection(polys, facecolors=colours[labels], edgecolors="none"))
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_axis_off()
+    ax.set_title(f"{title}\nrealisation {real['attrs'].get('index', 0)} at d_c = {crit.d_c:.3f}: "
+                 f"{labels.max() + 1} fragments (undeformed cells)", fontsize=9)
+    fig.tight_layout()
+    written.append(f"{prefix}_pattern.png")
+    fig.savefig(written[-1], dpi=120)
+    plt.close(fig)
+    return written

@@ -1,0 +1,199 @@
+"""``shrinkwarp analyze``: from a run file to a statistics file (HDF5) and quick-look pictures.
+
+Statistics file layout (format ``shrinkwarp.stats``, version 1)::
+
+    /               attrs: format, format_version, complete, source, source_mode, radius,
+                    adhesion, samples, delta, step, n_boot, shrinkwarp_version, params_json
+    /curves/        damage, m_max, m_second, m_av, m_av_m0, n_fragments and <name>_err
+                    (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
+                    <M_av>/M0, <number of fragments>
+    /critical       attrs d_c, d_c_err, d_second, d_second_err, peak_m_av, n_boot;
+                    dataset boot_d_c (the bootstrap values of d_c)
+    /distributions/<k>/  attrs damage, fit range, log-normal mu, sigma (+ errors), power-law tau
+                    (+ error), log-likelihoods, AIC of both, preferred; datasets edges, centres,
+                    density, density_err, counts
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+from dataclasses import asdict, dataclass, is_dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..io import RunFileError
+from .ensemble import CURVES, critical_damage, ensemble_curves
+from .fragments import fragment_labels, fragment_masses
+from .load import RunData, load_run
+
+__all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "pooled_masses", "mass_distribution"]
+
+STATS_FORMAT = "shrinkwarp.stats"
+STATS_VERSION = 1
+
+
+def pooled_masses(run: RunData, damage: float) -> np.ndarray:
+    """Masses of all fragments of all realisations at one damage value, in mean cell masses."""
+    out = []
+    for real, hist in zip(run.realisations, run.histories):
+        n = int(np.floor(damage * hist.num_beams + 1e-9))
+        if n >= len(hist.m_max):
+            raise ValueError(f"damage {damage} was not reached by realisation {real['name']}")
+        intact = np.ones(hist.num_beams, dtype=bool)
+        intact[real["break_order"][:n]] = False
+        labels = fragment_labels(hist.num_cells, real["beam_cells"], intact)
+        out.append(fragment_masses(labels, real["cell_area"]) / hist.mean_cell_mass)
+    return np.concatenate(out)
+
+
+def mass_distribution(masses: np.ndarray, *, m_min: float, m_max: float | None, bins_per_decade: int = 5) -> dict:
+    """Log-binned p(m) and the two fits of MODEL.md section 6 on the range [m_min, m_max]."""
+    from . import distributions as dist
+
+    hist = dist.log_histogram(masses, bins_per_decade=bins_per_decade)
+    result = {"histogram": hist, "m_min": m_min, "m_max": np.nan if m_max is None else m_max}
+    try:
+        result["comparison"] = dist.compare_fits(masses, m_min=m_min, m_max=m_max)
+    except ValueError as exc:  # too few fragments in range: keep the histogram, say why
+        result["fit_error"] = str(exc)
+    return result
+
+
+@dataclass
+class Analysis:
+    """Everything ``analyze_run`` computed (also written by ``write_stats``)."""
+
+    run: RunData
+    curves: object
+    critical: object
+    distributions: list[dict]
+    step: float
+    skipped_damages: list[float]
+
+
+def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None, seed: int = 0) -> Analysis:
+    """Fragment histories -> ensemble curves, d_c with bootstrap error, p(m) with fits.
+
+    ``pm_damages`` defaults to 0.5 d_c, d_c and 1.5 d_c (those reached by every realisation).
+    The power-law fit covers [2 cell masses, <M_max^2nd>(d)] (the paper notes the cutoff of the
+    power-law regime sits near <M_max^2nd>); the log-normal is fitted on the same range so that
+    the two can be compared by AIC.
+    """
+    run = load_run(path)
+    curves = ensemble_curves(run.histories, step=step)
+    critical = critical_damage(run.histories, step=step, n_boot=n_boot, seed=seed)
+    if pm_damages is None:
+        pm_damages = [f * critical.d_c for f in (0.5, 1.0, 1.5)]
+    top = curves.damage[-1]
+    distributions, skipped = [], []
+    for d in pm_damages:
+        if not 0 <= d <= top:
+            skipped.append(float(d))
+            continue
+        masses = pooled_masses(run, d)
+        second = float(np.interp(d, curves.damage, curves.m_second)) * np.mean([h.num_cells for h in run.histories])
+        m_hi = second if second > 10 else None
+        entry = mass_distribution(masses, m_min=2.0, m_max=m_hi)
+        entry["damage"] = float(d)
+        distributions.append(entry)
+    return Analysis(
+        run=run, curves=curves, critical=critical, distributions=distributions, step=step, skipped_damages=skipped
+    )
+
+
+def _flatten(prefix, obj, attrs):
+    if is_dataclass(obj):
+        obj = asdict(obj)
+    for key, value in obj.items():
+        if isinstance(value, dict):
+            _flatten(f"{prefix}{key}_", value, attrs)
+        elif isinstance(value, (tuple, list)) and len(value) == 2 and all(np.isscalar(v) for v in value):
+            attrs[f"{prefix}{key}_minus"], attrs[f"{prefix}{key}_plus"] = value
+        elif np.isscalar(value) or value is None:
+            attrs[f"{prefix}{key}"] = "none" if value is None else value
+
+
+def write_stats(analysis: Analysis, path) -> Path:
+    """Write the statistics file atomically."""
+    import h5py
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    run = analysis.run
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = STATS_FORMAT
+            f.attrs["format_version"] = STATS_VERSION
+            f.attrs["complete"] = False
+            f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            f.attrs["source"] = os.path.abspath(run.path)
+            f.attrs["source_mode"] = run.attrs.get("mode", "simulation")
+            f.attrs["params_json"] = json.dumps(run.params, sort_keys=True)
+            for key in ("radius", "adhesion", "delta"):
+                f.attrs[key] = run.params.get(key, np.nan)
+            f.attrs["samples"] = len(run.histories)
+            f.attrs["step"] = analysis.step
+            f.attrs["shrinkwarp_version"] = __version__
+            g = f.create_group("curves")
+            g["damage"] = analysis.curves.damage
+            for name in CURVES:
+                g[name] = getattr(analysis.curves, name)
+                g[name + "_err"] = analysis.curves.errors[name]
+            c = f.create_group("critical")
+            crit = analysis.critical
+            for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot"):
+                c.attrs[key] = getattr(crit, key)
+            c["boot_d_c"] = crit.boot_d_c
+            dists = f.create_group("distributions")
+            for k, entry in enumerate(analysis.distributions):
+                h = dists.create_group(f"{k:02d}")
+                h.attrs["damage"] = entry["damage"]
+                h.attrs["fit_m_min"] = entry["m_min"]
+                h.attrs["fit_m_max"] = entry["m_max"]
+                hist = entry["histogram"]
+                for name in ("edges", "centres", "density", "density_err", "counts"):
+                    h[name] = getattr(hist, name)
+                if "comparison" in entry:
+                    attrs = {}
+                    _flatten("", entry["comparison"], attrs)
+                    for key, value in attrs.items():
+                        h.attrs[key] = value
+                else:
+                    h.attrs["fit_error"] = entry["fit_error"]
+            f.attrs["complete"] = True
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_stats(path) -> dict:
+    """Read a statistics file: {'attrs', 'curves': {name: array}, 'critical': {...}, 'distributions': [...]}."""
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise RunFileError(f"{path}: no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError:
+        raise RunFileError(f"{path}: not an HDF5 file (or truncated)") from None
+    with f:
+        if f.attrs.get("format") != STATS_FORMAT:
+            raise RunFileError(f"{path}: not a shrinkwarp statistics file")
+        if not bool(f.attrs.get("complete", False)):
+            raise RunFileError(f"{path}: the analysis did not finish writing this file")
+        out = {
+            "attrs": dict(f.attrs),
+            "curves": {k: v[()] for k, v in f["curves"].items()},
+            "critical": {**dict(f["critical"].attrs), "boot_d_c": f["critical"]["boot_d_c"][()]},
+            "distributions": [
+                {**dict(g.attrs), **{k: v[()] for k, v in g.items()}} for _, g in sorted(f["distributions"].items())
+            ],
+        }
+    return out

@@ -1,0 +1,198 @@
+"""Benchmark of the batched solver: throughput, a byte model, and the device's own copy bandwidth.
+
+A step must read every cell's Gear state and every beam's data at least once, so it is memory
+bound; the benchmark states how many bytes each kernel moves per step (``byte_model``), converts
+the measured step time into an effective bandwidth and compares it with the bandwidth of a plain
+Warp copy kernel measured in the same process. Two phases are timed: from rest (all beams intact,
+no contacts) and after driving the ensemble to a given damage (broken beams evaluate contacts).
+Speed is measured here and reported, never asserted in tests.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+__all__ = ["byte_model", "copy_bandwidth", "run_benchmark"]
+
+
+def byte_model(model) -> dict:
+    """Bytes each step kernel reads and writes, per step, counting each array element once.
+
+    Gathers (a beam reading both end cells, a cell reading its beams' results) are counted per
+    access, since they hit different addresses; per-sample scalars are cached and not counted.
+    Contact evaluation of broken beams is not in the model (it reads polygon vertices), so the
+    model is a lower bound once beams have broken.
+    """
+    s = np.dtype(np.float64 if model.params.precision == "float64" else np.float32).itemsize
+    i4 = 4
+    n, nb = model.num_cells, model.num_beams
+    entries = 2 * nb  # incident-beam entries of all cells
+    v2 = 2 * s
+    kernels = {
+        # cell_sample; read 6 and write 5 Gear values of u (vec2) and phi
+        "predict": n * (i4 + 6 * (v2 + s) + 5 * (v2 + s)),
+        # beam_cells, beam_sample, rest vector, l0, D_b, bending, break step; u and phi of both ends;
+        # force (vec2) and torques (vec2) written
+        "beam_forces": nb * (2 * i4 + i4 + v2 + 3 * s + i4 + 2 * (v2 + s) + 2 * v2),
+        # cell_sample, mass, inertia, CSR start (2), entries; beam force + torques per entry;
+        # 6 Gear values of u and phi read and written
+        "correct": n * (i4 + 2 * s + 2 * i4 + 2 * 6 * (v2 + s)) + entries * (i4 + 2 * v2),
+        # beam_cells, beam_sample, rest vector, l0, break step; u and phi of both ends
+        "check_breaking": nb * (2 * i4 + i4 + v2 + s + i4 + 2 * (v2 + s)),
+        "advance_samples": 0,
+        "capture_snapshots": n * i4,
+    }
+    return {"per_kernel": kernels, "total": int(sum(kernels.values())), "per_cell_step": sum(kernels.values()) / n}
+
+
+def copy_bandwidth(device, *, nbytes: int | None = None, repeats: int = 20) -> float:
+    """Bytes per second (read + write) of a plain Warp copy kernel on ``device``."""
+    import warp as wp
+
+    from .kernels.copy import copy_vec4
+
+    device = wp.get_device(device)
+    if nbytes is None:
+        nbytes = 2 << 30 if device.is_cuda else 256 << 20
+    n = nbytes // 16
+    src = wp.ones(n, dtype=wp.vec4, device=device)
+    dst = wp.zeros(n, dtype=wp.vec4, device=device)
+    wp.launch(copy_vec4, dim=n, inputs=[src, dst], device=device)
+    wp.synchronize_device(device)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        wp.launch(copy_vec4, dim=n, inputs=[src, dst], device=device)
+    wp.synchronize_device(device)
+    elapsed = time.perf_counter() - start
+    return 2.0 * n * 16 * repeats / elapsed
+
+
+def _time_steps(solver, steps, chunk):
+    import warp as wp
+
+    done = 0
+    wp.synchronize_device(solver.model.device)
+    start = time.perf_counter()
+    while done < steps:
+        solver.simulate(min(chunk, steps - done))
+        done += min(chunk, steps - done)
+    wp.synchronize_device(solver.model.device)
+    return time.perf_counter() - start
+
+
+def _kernel_times(solver, steps) -> dict:
+    """Mean milliseconds per step of each kernel, from eager launches with CUDA event timing."""
+    import warp as wp
+
+    if not solver.model.device.is_cuda:
+        out = {}
+        for name in solver._commands:
+            wp.synchronize()
+            start = time.perf_counter()
+            for _ in range(steps):
+                solver.launch(name)
+            out[name] = (time.perf_counter() - start) / steps * 1e3
+        return out
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    for _ in range(steps):
+        solver.step()
+    results = wp.timing_end()
+    out = {}
+    for r in results:
+        key = next((k for k in solver._commands if k in r.name), r.name)
+        out[key] = out.get(key, 0.0) + r.elapsed / steps
+    return out
+
+
+def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, precision="float32",
+                  damage=0.2, rate=1e-3, chunk=500, seed=0, progress=True) -> dict:
+    """Time the real solver at rest and after driving to ``damage``; returns a JSON-able dict."""
+    import warp as wp
+
+    from .device import init_warp
+    from .model import build_model
+    from .params import Params
+    from .run import build_lattices
+    from .solver import Solver
+
+    init_warp()
+    dev = wp.get_device(device)
+    params = Params(radius=radius, samples=samples, device=device, precision=precision, rate=rate,
+                    d_max=0.95, eps_max=0.9, snapshot_damages=(), chunk_steps=chunk, seed=seed)
+    t0 = time.perf_counter()
+    lattices, seeds = build_lattices(params)
+    lattice_time = time.perf_counter() - t0
+    free_before = dev.free_memory if dev.is_cuda else None
+    model = build_model(lattices, params, lattice_seeds=seeds)
+    solver = Solver(model)
+    memory = (free_before - dev.free_memory) if dev.is_cuda else None
+    bytes_model = byte_model(model)
+    copy_bw = copy_bandwidth(dev)
+
+    solver.simulate(chunk)  # warm-up: compile, capture the graph
+    phases = {}
+    elapsed = _time_steps(solver, steps, chunk)
+    phases["intact"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(solver))}
+    # drive to the requested damage, then time again (contacts of broken beams now run)
+    while _damage(solver) < damage:
+        solver.simulate(chunk)
+        if not solver.counters()["active"].any():
+            break
+    elapsed = _time_steps(solver, steps, chunk)
+    phases["cracked"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(solver))}
+    for phase in phases.values():
+        per_step = phase["seconds"] / phase["steps"]
+        phase["cell_steps_per_second"] = model.num_cells / per_step
+        phase["beam_steps_per_second"] = model.num_beams / per_step
+        phase["effective_bandwidth"] = bytes_model["total"] / per_step
+        phase["bandwidth_ratio"] = phase["effective_bandwidth"] / copy_bw
+    kernel_ms = _kernel_times(solver, min(steps, 200))
+    return {
+        "device": str(dev),
+        "device_name": dev.name,
+        "warp_version": wp.config.version,
+        "radius": radius,
+        "samples": samples,
+        "precision": precision,
+        "cells": model.num_cells,
+        "beams": model.num_beams,
+        "lattice_seconds": lattice_time,
+        "chunk_steps": chunk,
+        "copy_bandwidth": copy_bw,
+        "bytes_per_step_model": bytes_model,
+        "device_memory_bytes": memory,
+        "device_memory_per_cell": None if memory is None else memory / model.num_cells,
+        "phases": phases,
+        "kernel_ms_per_step_cracked": kernel_ms,
+    }
+
+
+def _damage(solver):
+    c = solver.counters()
+    nb = np.array([s.num_beams for s in solver.model.samples])
+    return float(np.mean(c["broken"] / nb))
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="shrinkwarp bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--radius", type=float, default=30.0)
+    parser.add_argument("--samples", type=int, default=100)
+    parser.add_argument("--device", default="cuda:0")
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--precision", default="float32")
+    parser.add_argument("--damage", type=float, default=0.2, help="damage of the second timed phase")
+    parser.add_argument("-o", "--output", default=None, help="JSON file (default: print)")
+    args = parser.parse_args(argv)
+    result = run_benchmark(radius=args.radius, samples=args.samples, device=args.device, steps=args.steps,
+                           precision=args.precision, damage=args.damage)
+    text = json.dumps(result, indent=1)
+    if args.output:
+        with open(args.output, "w") as fh:
+            fh.write(text + "\n")
+    print(text)
+    return 0

@@ -1,0 +1,66 @@
+"""`shrinkwarp analyze` and `shrinkwarp percolate` end to end on small ensembles."""
+
+import h5py
+import numpy as np
+import pytest
+
+from shrinkwarp import cli
+from shrinkwarp.analysis.stats import read_stats
+
+
+@pytest.fixture(scope="module")
+def perc_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("perc") / "perc.h5"
+    assert cli.main(["percolate", "--radius", "12", "--samples", "8", "--seed", "5", "--quiet", "-o", str(path)]) == 0
+    return path
+
+
+def test_percolate_writes_the_run_layout(perc_file):
+    with h5py.File(perc_file) as f:
+        assert f.attrs["mode"] == "percolation" and f.attrs["complete"]
+        g = f["realisations/00000"]
+        nb = g.attrs["num_beams"]
+        beams = g["breaks/beam"][()]
+        assert len(beams) == np.ceil(0.9 * nb) and len(np.unique(beams)) == len(beams)
+        np.testing.assert_array_equal(g["breaks/step"][()], np.arange(1, len(beams) + 1))
+
+
+def test_analyze_writes_stats_and_pictures(perc_file, tmp_path, capsys):
+    out = tmp_path / "stats.h5"
+    assert cli.main(["analyze", str(perc_file), "-o", str(out), "--step", "0.005", "--bootstrap", "20"]) == 0
+    stats = read_stats(out)
+    curves, crit = stats["curves"], stats["critical"]
+    assert stats["attrs"]["source_mode"] == "percolation" and stats["attrs"]["samples"] == 8
+    assert curves["m_max"][0] == pytest.approx(1.0) and np.all(np.diff(curves["m_max"]) <= 1e-12)
+    assert 0.55 < crit["d_c"] < 0.75 and crit["d_c_err"] > 0 and len(crit["boot_d_c"]) == 20
+    # 0.5, 1 and 1.5 d_c by default; 1.5 d_c lies beyond d_max = 0.9 and is reported as skipped
+    assert [round(d["damage"] / crit["d_c"], 6) for d in stats["distributions"]] == [0.5, 1.0]
+    assert "skipped: beyond the smallest final damage" in capsys.readouterr().out
+    for png in ("curves", "pm", "pattern"):
+        assert (tmp_path / f"stats_{png}.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda p: None, "no such file"),
+        (lambda p: p.write_bytes(b"not hdf5 at all"), "not an HDF5 file"),
+        (lambda p: h5py.File(p, "w").close(), "not a shrinkwarp run"),
+    ],
+)
+def test_analyze_rejects_bad_files_with_one_line(tmp_path, capsys, make, message):
+    bad = tmp_path / "bad.h5"
+    make(bad)
+    assert cli.main(["analyze", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err
+
+
+def test_analyze_rejects_a_run_file_with_a_missing_group(perc_file, tmp_path, capsys):
+    broken = tmp_path / "broken.h5"
+    broken.write_bytes(perc_file.read_bytes())
+    with h5py.File(broken, "a") as f:
+        del f["realisations/00003/breaks"]
+    assert cli.main(["analyze", str(broken)]) == 2
+    err = capsys.readouterr().err
+    assert "breaks is missing" in err and len(err.strip().splitlines()) == 1
