@@ -123,10 +123,10 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     params = Params(radius=radius, samples=samples, device=device, precision=precision, rate=rate,
                     d_max=0.95, eps_max=0.9, snapshot_damages=(), chunk_steps=chunk, seed=seed)
     t0 = time.perf_counter()
-    lattices, seeds = build_lattices(params)
+    lattices, seeds, omegas = build_lattices(params)
     lattice_time = time.perf_counter() - t0
     free_before = dev.free_memory if dev.is_cuda else None
-    model = build_model(lattices, params, lattice_seeds=seeds)
+    model = build_model(lattices, params, lattice_seeds=seeds, omega_max=omegas)
     solver = Solver(model)
     memory = (free_before - dev.free_memory) if dev.is_cuda else None
     bytes_model = byte_model(model)
@@ -138,7 +138,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     phases["intact"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(solver))}
     # drive to the requested damage, then time again (contacts of broken beams now run)
     while _damage(solver) < damage:
-        solver.simulate(chunk)
+        solver.simulate(100)
         if not solver.counters()["active"].any():
             break
     elapsed = _time_steps(solver, steps, chunk)

@@ -93,12 +93,13 @@ def _incident_beams(num_cells: int, beam_cells: np.ndarray):
     return np.cumsum(start), entry[order]
 
 
-def build_model(lattices, params: Params, *, lattice_seeds=None, device=None) -> Model:
+def build_model(lattices, params: Params, *, lattice_seeds=None, omega_max=None, device=None) -> Model:
     """Move a list of lattices (one per realisation) to the device as one flat Model.
 
     The substrate stiffness of realisation k is ``params.adhesion`` times its own <D_b>, and its
     time step is ``params.dt`` or ``params.c_dt / omega_max`` of its own lattice, so a
-    realisation behaves the same whatever else is in the batch.
+    realisation behaves the same whatever else is in the batch. ``omega_max`` may be given when
+    it was computed already (``shrinkwarp.run.build_lattices`` does it in parallel).
     """
     init_warp()
     device = wp.get_device(device if device is not None else params.device)
@@ -116,7 +117,7 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, device=None) ->
     for k, lat in enumerate(lattices):
         mean_db = float(lat.mean_beam_stiffness)
         d_s = params.adhesion * mean_db
-        omega = omega_max_bound(lat, d_s)
+        omega = omega_max[k] if omega_max is not None else omega_max_bound(lat, d_s)
         dt = params.dt if params.dt is not None else params.c_dt / omega
         nb = lat.num_beams
         samples.append(

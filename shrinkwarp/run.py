@@ -20,12 +20,37 @@ def lattice_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1, dtype=np.uint32)[0])
 
 
-def build_lattices(params: Params):
-    """The lattices of realisations first_sample .. first_sample + samples - 1."""
+def _prepare(radius, delta, seed, adhesion):
     from .lattice import build_lattice
+    from .timestep import omega_max_bound
+
+    lattice = build_lattice(radius, delta=delta, seed=seed)
+    return lattice, omega_max_bound(lattice, adhesion * lattice.mean_beam_stiffness)
+
+
+def build_lattices(params: Params, *, workers: int | None = None):
+    """Lattices, lattice seeds and omega_max of realisations first_sample .. first_sample + samples - 1.
+
+    Building a lattice and bounding its fastest mode take about a second each at R = 120, so
+    large ensembles use a process pool (``workers`` processes, default: all cores); the results
+    do not depend on it.
+    """
+    import os
 
     seeds = [lattice_seed(params.seed, params.first_sample + k) for k in range(params.samples)]
-    return [build_lattice(params.radius, delta=params.delta, seed=s) for s in seeds], seeds
+    args = [(params.radius, params.delta, s, params.adhesion) for s in seeds]
+    workers = min(os.cpu_count() or 1, len(seeds)) if workers is None else workers
+    serial_seconds = 1.8 * (params.radius / 120.0) ** 2 * len(seeds)  # measured on one core
+    if workers > 1 and serial_seconds > 8.0:
+        from concurrent.futures import ProcessPoolExecutor
+        import multiprocessing
+
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            prepared = list(pool.map(_prepare, *zip(*args)))
+    else:
+        prepared = [_prepare(*a) for a in args]
+    lattices = [lat for lat, _ in prepared]
+    return lattices, seeds, [omega for _, omega in prepared]
 
 
 def break_order(step: np.ndarray, value: np.ndarray) -> np.ndarray:
@@ -119,8 +144,8 @@ def run_ensemble(params: Params, output, *, progress: bool = True) -> RunSummary
     from .solver import Solver
 
     start = time.perf_counter()
-    lattices, seeds = build_lattices(params)
-    model = build_model(lattices, params, lattice_seeds=seeds)
+    lattices, seeds, omegas = build_lattices(params)
+    model = build_model(lattices, params, lattice_seeds=seeds, omega_max=omegas)
     lattice_time = time.perf_counter() - start
     solver = Solver(model)
     stats = solver.run(progress=progress)
