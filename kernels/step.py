@@ -137,7 +137,15 @@ def make_step_kernels(scalar):
         # centroid so that float32 resolves the thin overlap.
         x_i = gear_u[0, i]
         x_j = beam_rest_vector[b] + gear_u[0, j]
-        if wp.length(x_j - x_i) >= cell_radius[i] + cell_radius[j]:
+        # At rest the shared edge separates the two polygons along its normal n. Translations move
+        # each polygon's extent along n by u.n, a rotation by phi moves no vertex farther than
+        # |phi| r: so once the crack has opened by more than that, they cannot overlap. This O(1)
+        # test uses data already loaded and ends most broken beams.
+        normal = beam_edge_normal[b]
+        phi_i = gear_phi[0, i]
+        phi_j = gear_phi[0, j]
+        opening = wp.dot(gear_u[0, j] - gear_u[0, i], normal)
+        if opening > wp.abs(phi_i) * cell_radius[i] + wp.abs(phi_j) * cell_radius[j]:
             beam_force[b] = vec2(zero, zero)
             beam_torque[b] = vec2(zero, zero)
             return
@@ -148,14 +156,14 @@ def make_step_kernels(scalar):
             start_i,
             cell_vertex_start[i + 1] - start_i,
             x_i,
-            gear_phi[0, i],
+            phi_i,
             start_j,
             cell_vertex_start[j + 1] - start_j,
             x_j,
-            gear_phi[0, j],
+            phi_j,
             beam_rest_length[b],
             contact_modulus,
-            beam_edge_normal[b],
+            normal,
         )
         beam_force[b] = f
         beam_torque[b] = vec2(ti, tj)

@@ -107,9 +107,23 @@ def _kernel_times(solver, steps) -> dict:
     return out
 
 
+def _set_rate(solver, rate):
+    """Change the shrinking rate of every sample, keeping the current strain (load steps rescaled)."""
+    m, st = solver.model, solver.state
+    old = m.sample_rate_dt.numpy().astype(np.float64)
+    new = np.array([rate * s.dt for s in m.samples])
+    strain = old * st.sample_load_step.numpy()
+    st.sample_load_step.assign(np.round(strain / new).astype(np.int32))
+    m.sample_rate_dt.assign(new.astype(m.sample_rate_dt.numpy().dtype))
+
+
 def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, precision="float32",
-                  damage=0.2, rate=1e-3, chunk=500, seed=0, progress=True) -> dict:
-    """Time the real solver at rest and after driving to ``damage``; returns a JSON-able dict."""
+                  damage=0.2, rate=1e-5, drive_rate=1e-3, chunk=500, seed=0, progress=True) -> dict:
+    """Time the real solver at rest and after driving to ``damage``; returns a JSON-able dict.
+
+    Both timed phases run at the shrinking rate ``rate``; between them the ensemble is driven to
+    ``damage`` at the faster ``drive_rate`` (the kernels do the same work at any rate).
+    """
     import warp as wp
 
     from .device import init_warp
@@ -122,6 +136,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     dev = wp.get_device(device)
     params = Params(radius=radius, samples=samples, device=device, precision=precision, rate=rate,
                     d_max=0.95, eps_max=0.9, snapshot_damages=(), chunk_steps=chunk, seed=seed)
+    # the graph keeps pointers to the arrays, so changing the rate between phases is safe
     t0 = time.perf_counter()
     lattices, seeds, omegas = build_lattices(params)
     lattice_time = time.perf_counter() - t0
@@ -137,10 +152,12 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     elapsed = _time_steps(solver, steps, chunk)
     phases["intact"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(solver))}
     # drive to the requested damage, then time again (contacts of broken beams now run)
+    _set_rate(solver, drive_rate)
     while _damage(solver) < damage:
         solver.simulate(100)
         if not solver.counters()["active"].any():
             break
+    _set_rate(solver, rate)
     elapsed = _time_steps(solver, steps, chunk)
     phases["cracked"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(solver))}
     for phase in phases.values():

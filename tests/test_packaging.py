@@ -29,3 +29,15 @@ def test_warp_modules_are_namespaced():
 
 def test_import_is_light():
     assert _probe()["light"] == []
+
+
+def test_every_subpackage_is_installed():
+    """pyproject lists packages explicitly (kernels/ is mapped); a new subpackage must be added there."""
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "shrinkwarp").rglob("__init__.py")}
+    found.add("shrinkwarp.kernels")
+    assert found == listed
