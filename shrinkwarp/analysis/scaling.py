@@ -167,7 +167,7 @@ def make_curves(sizes, x, y, y_err=None, *, window: tuple[float, float] | None =
         ValueError: fewer than 2 curves, mismatched lengths, NaN/inf, non-increasing x, sizes <= 0,
             or a window that leaves a curve with fewer than 2 points.
     """
-    curves = Curves(sizes, list(x), list(y), None if y_err is None else list(y_err))
+    curves = Curves(sizes, x, y, y_err)
     if window is not None:
         lo, hi = window
         curves = curves.restrict(float(lo), float(hi))
@@ -183,9 +183,7 @@ def _power_of_R(kind: str, exponent: float) -> float:
     """The power ``a`` in ``y = R^a F`` for an exponent quoted the way ``kind`` quotes it."""
     if kind == "order":
         return -exponent
-    if kind == "susceptibility":
-        return exponent
-    if kind == "raw":
+    if kind in ("susceptibility", "raw"):
         return exponent
     raise ValueError(f"kind must be 'order', 'susceptibility' or 'raw', got {kind!r}")
 
@@ -243,11 +241,11 @@ class _Measure:
         self._hi = np.array([x[-1] for x in curves.x])
         self._logR = np.log(curves.sizes)
         counts = [len(x) for x in curves.x]
-        owner = np.repeat(np.arange(len(curves)), counts)
+        ends = np.cumsum(counts)
+        self._own = [slice(e - n, e) for e, n in zip(ends, counts)]  # each curve's block of points
         self._x = np.concatenate(curves.x)
         self._v = np.concatenate(values)
-        self._logR_pt = self._logR[owner]
-        self._others = [np.flatnonzero(owner != q) for q in range(len(curves))]
+        self._logR_pt = np.repeat(self._logR, counts)
 
     def __call__(self, d_c: float, inv_nu: float, a: float) -> float:
         if not (np.isfinite(d_c) and np.isfinite(inv_nu) and np.isfinite(a)) or inv_nu <= 0:
@@ -258,17 +256,18 @@ class _Measure:
         num = den = 0.0
         count = 0
         for q, interp in enumerate(self._interps):
-            idx = self._others[q]
-            if keep is not None:
-                idx = idx[keep[idx]]
             # Rescaled abscissa x_p read on curve q's own axis d: d = d_c + x_p R_q^(-1/nu).
-            d_on_q = d_c + X[idx] * math.exp(-inv_nu * self._logR[q])
+            d_on_q = d_c + X * math.exp(-inv_nu * self._logR[q])
             inside = (d_on_q >= self._lo[q]) & (d_on_q <= self._hi[q])
-            if not inside.any():
-                continue  # no overlap with curve q: this pair contributes nothing
-            vq = interp(d_on_q[inside])
+            inside[self._own[q]] = False  # a curve is not compared with itself
+            if keep is not None:
+                inside &= keep
+            idx = np.flatnonzero(inside)
+            if len(idx) == 0:
+                continue  # no overlap with curve q: those pairs contribute nothing
+            vq = interp(d_on_q[idx])
             Yq = vq - a * self._logR[q] if self.log else vq * math.exp(-a * self._logR[q])
-            Yp = Y[idx[inside]]
+            Yp = Y[idx]
             num += np.abs(Yp - Yq).sum()
             den += 0.5 * (np.abs(Yp).sum() + np.abs(Yq).sum())
             count += len(Yp)
@@ -332,7 +331,7 @@ def one_percent_errors(
     max_doublings: int = 60,
     rtol: float = 1e-4,
 ) -> dict[str, tuple[float, float]]:
-    """Asymmetric errors by the 1% rule of the paper (Bhattacharjee-Seno section of MODEL.md 6).
+    """Asymmetric error bars by the paper's 1% rule (MODEL.md section 6).
 
     Each parameter is moved alone away from ``best``, in each direction separately, until ``func``
     rises to ``(1 + rise)`` times its value at ``best``. The crossing is bracketed by steps that
@@ -353,12 +352,12 @@ def one_percent_errors(
         ``{name: (minus, plus)}``, both non-negative; ``inf`` where the measure never rises enough,
         or only rises by becoming non-finite (e.g. running into ``inv_nu <= 0``).
     """
+    if not rise > 0:
+        raise ValueError(f"rise must be > 0, got {rise}")
     best = {k: float(v) for k, v in best.items()}
     f0 = float(func(dict(best)))
     if not np.isfinite(f0):
         raise ValueError(f"the measure is not finite at the minimum ({f0})")
-    if not rise > 0:
-        raise ValueError(f"rise must be > 0, got {rise}")
     target = (1.0 + rise) * f0
     names = list(best) if names is None else list(names)
 
@@ -493,6 +492,11 @@ def _best_starts(values: np.ndarray, n_starts: int) -> list[tuple[int, ...]]:
     return [np.unravel_index(i, values.shape) for i in flat]
 
 
+# Tolerances in box-normalised units: 1e-6 of each search range is far below any error bar, and
+# fatol is absolute, so it must be tiny for exact data whose P_b minimum is itself ~1e-10.
+_NELDER_MEAD = {"xatol": 1e-6, "fatol": 1e-12, "maxiter": 4000, "maxfev": 4000}
+
+
 def _refine(objective, boxes: list[tuple[float, float]], grid: tuple[int, ...], starts: list[np.ndarray]):
     """Nelder-Mead from each start, in box-normalised coordinates; the best result wins.
 
@@ -526,19 +530,20 @@ def _refine(objective, boxes: list[tuple[float, float]], grid: tuple[int, ...], 
             for k in range(len(free)):
                 e = np.zeros(len(free))
                 e[k] = scale * h[k] * (1.0 if u[k] + scale * h[k] <= 1.0 else -1.0)
-                simplex.append(u + e)
+                simplex.append(np.clip(u + e, 0.0, 1.0))
             res = minimize(
                 lambda w: objective(full(w, start)),
                 u,
                 method="Nelder-Mead",
                 bounds=[(0.0, 1.0)] * len(free),
-                options={"initial_simplex": np.array(simplex), "xatol": 1e-7, "fatol": 1e-12, "maxiter": 4000, "maxfev": 4000},
+                options={"initial_simplex": np.array(simplex), **_NELDER_MEAD},
             )
             u = np.clip(res.x, 0.0, 1.0)
             if res.fun < best_f:
                 best_p, best_f = full(u, start), float(res.fun)
     tol = 1e-6 * width
-    on_edge = [i for k, i in enumerate(free) if min(abs(best_p[i] - boxes[i][0]), abs(best_p[i] - boxes[i][1])) <= tol[k]]
+    gap = [min(best_p[i] - boxes[i][0], boxes[i][1] - best_p[i]) for i in free]
+    on_edge = [i for i, g, t in zip(free, gap, tol) if g <= t]
     return best_p, best_f, on_edge
 
 
@@ -548,7 +553,9 @@ def _errors(objective, names, boxes, best_p, rise):
     free = [n for n, (lo, hi) in zip(names, boxes) if hi > lo]
     # First step: a small fraction of the search box, the natural scale of each parameter.
     step = {n: 1e-3 * (hi - lo) for n, (lo, hi) in zip(names, boxes) if hi > lo}
-    errs = one_percent_errors(lambda p: objective(np.array([p[n] for n in names])), best, rise=rise, names=free, step=step)
+    errs = one_percent_errors(
+        lambda p: objective(np.array([p[n] for n in names])), best, rise=rise, names=free, step=step
+    )
     return {n: errs.get(n, (math.nan, math.nan)) for n in names}
 
 
@@ -790,7 +797,8 @@ def bootstrap_collapse(
     for name, vals in draws.items():
         vals = np.asarray(vals)
         low, med, high = np.percentile(vals, percentiles)
-        out[name] = BootstrapStats(float(low), float(med), float(high), float(vals.std(ddof=1)), tuple(percentiles), vals)
+        std = float(vals.std(ddof=1))
+        out[name] = BootstrapStats(float(low), float(med), float(high), std, tuple(percentiles), vals)
     return out
 
 
