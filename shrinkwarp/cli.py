@@ -104,6 +104,18 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--bootstrap", default="200", help="bootstrap resamples for the error of d_c (default 200)")
     ana.add_argument("--pm-damages", default=None, help="comma-separated damages for p(m) (default 0.5, 1, 1.5 x d_c)")
     ana.add_argument("--no-plot", action="store_true", help="no PNGs")
+
+    col = sub.add_parser(
+        "collapse",
+        help="finite-size scaling collapse of statistics files (one per R)",
+        description="Bhattacharjee-Seno collapse of <M_max>/M0 and <M_av> over several radii, alone and jointly, "
+        "with the paper's 1%% errors and a bootstrap over realisations, and the fit d_c(R) = d_c(inf) + A R^(-1/nu).",
+    )
+    col.add_argument("stats_files", type=Path, nargs="+", help="statistics files written by `shrinkwarp analyze`")
+    col.add_argument("-o", "--output", type=Path, default=Path("collapse.json"), help="JSON file of the results")
+    col.add_argument("--half-window", default="0.1", help="damage window d_c(R) +- this (default 0.1)")
+    col.add_argument("--bootstrap", default="30", help="bootstrap resamples (0: none; default 30)")
+    col.add_argument("--no-plot", action="store_true", help="no PNG")
     return parser
 
 
@@ -220,6 +232,26 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+def _cmd_collapse(args) -> int:
+    from .analysis.collapse import PERCOLATION_2D, collapse_analysis, format_table, load_scaling_data, plot_collapse
+    from .analysis.collapse import result_to_json
+
+    half = _number(args.half_window, "half_window", float, "a number in (0, 0.5)", lambda v: 0 < v < 0.5)
+    n_boot = _number(args.bootstrap, "bootstrap", int, "0 or an integer >= 2", lambda v: v == 0 or v >= 2)
+    _check_output(args.output)
+    try:
+        data = load_scaling_data(args.stats_files)
+    except ValueError as exc:
+        raise ParameterError("stats_files", "statistics files of at least two different radii", str(exc)) from None
+    result = collapse_analysis(data, half_window=half, n_boot=n_boot)
+    print(format_table(result, reference=PERCOLATION_2D))
+    args.output.write_text(result_to_json(result) + "\n")
+    print(f"wrote {args.output}")
+    if not args.no_plot:
+        print(f"wrote {plot_collapse(data, result, args.output.with_suffix('.png'))}")
+    return 0
+
+
 def _check_output(path: Path):
     if path.parent and not path.parent.exists():
         raise ParameterError("output", "a path in an existing directory", str(path))
@@ -242,6 +274,8 @@ def main(argv=None) -> int:
             return _cmd_percolate(args)
         if args.command == "analyze":
             return _cmd_analyze(args)
+        if args.command == "collapse":
+            return _cmd_collapse(args)
     except RunFileError as exc:
         print(f"shrinkwarp: error: {exc}", file=sys.stderr)
         return 2

@@ -32,6 +32,7 @@ class EnsembleCurves:
         m_av_m0: <M_av>/M0 (the paper's Fig. 5).
         n_fragments: mean number of fragments.
         errors: name -> (G,) standard error of the mean of each curve.
+        per_realisation: name -> (K, G) the curve of every realisation (for bootstraps).
     """
 
     damage: np.ndarray
@@ -42,6 +43,7 @@ class EnsembleCurves:
     m_av_m0: np.ndarray
     n_fragments: np.ndarray
     errors: dict
+    per_realisation: dict
 
 
 def _sampled(histories, grid) -> dict:
@@ -74,7 +76,7 @@ def ensemble_curves(histories: list[FragmentHistory], *, step: float = 0.002) ->
     k = len(histories)
     means = {name: v.mean(axis=0) for name, v in per.items()}
     errors = {name: (v.std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(len(grid), np.nan)) for name, v in per.items()}
-    return EnsembleCurves(damage=grid, samples=k, errors=errors, **means)
+    return EnsembleCurves(damage=grid, samples=k, errors=errors, per_realisation=per, **means)
 
 
 def peak_position(x: np.ndarray, y: np.ndarray) -> float:

@@ -7,6 +7,7 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
     /curves/        damage, m_max, m_second, m_av, m_av_m0, n_fragments and <name>_err
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
+    /per_realisation/  m_max, m_av: (K, G) the curve of every realisation (for bootstraps)
     /critical       attrs d_c, d_c_err, d_second, d_second_err, peak_m_av, n_boot;
                     dataset boot_d_c (the bootstrap values of d_c)
     /distributions/<k>/  attrs damage, fit range, log-normal mu, sigma (+ errors), power-law tau
@@ -143,6 +144,9 @@ def write_stats(analysis: Analysis, path) -> Path:
             for name in CURVES:
                 g[name] = getattr(analysis.curves, name)
                 g[name + "_err"] = analysis.curves.errors[name]
+            per = f.create_group("per_realisation")
+            for name in ("m_max", "m_av"):
+                per.create_dataset(name, data=analysis.curves.per_realisation[name], compression="gzip")
             c = f.create_group("critical")
             crit = analysis.critical
             for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot"):
@@ -191,6 +195,7 @@ def read_stats(path) -> dict:
         out = {
             "attrs": dict(f.attrs),
             "curves": {k: v[()] for k, v in f["curves"].items()},
+            "per_realisation": {k: v[()] for k, v in f["per_realisation"].items()},
             "critical": {**dict(f["critical"].attrs), "boot_d_c": f["critical"]["boot_d_c"][()]},
             "distributions": [
                 {**dict(g.attrs), **{k: v[()] for k, v in g.items()}} for _, g in sorted(f["distributions"].items())

@@ -1,0 +1,242 @@
+"""``shrinkwarp collapse``: finite-size scaling of several statistics files (one per R).
+
+Fits the order parameter <M_max>/M0 = R^(-beta/nu) Phi((d - d_c) R^(1/nu)) and the
+susceptibility <M_av> = R^(gamma/nu) Psi(...) (M_av in mean cell masses), each alone and jointly
+(shared d_c and 1/nu), with the paper's 1% errors and a bootstrap over realisations; and
+d_c(R) = d_c(inf) + A R^(-1/nu) from the peak positions (MODEL.md section 6, paper Figs. 7-9).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import scaling
+from .stats import read_stats
+
+__all__ = ["ScalingData", "load_scaling_data", "collapse_analysis", "format_table", "PERCOLATION_2D"]
+
+# exact 2D percolation exponents
+PERCOLATION_2D = {"inv_nu": 3 / 4, "beta_nu": 5 / 48, "gamma_nu": 43 / 24, "nu": 4 / 3, "beta": 5 / 36, "gamma": 43 / 18}
+
+
+@dataclass
+class ScalingData:
+    """The curves of several sizes, with each realisation's curves for the bootstrap."""
+
+    sizes: np.ndarray
+    damage: list
+    m_max: list
+    m_av: list
+    per_m_max: list
+    per_m_av: list
+    d_c: np.ndarray
+    d_c_err: np.ndarray
+    attrs: list
+
+
+def load_scaling_data(paths) -> ScalingData:
+    """Read statistics files and sort them by radius (each must have a different R)."""
+    stats = [read_stats(p) for p in paths]
+    if len(stats) < 2:
+        raise ValueError("a collapse needs statistics files of at least two radii")
+    sizes = np.array([float(s["attrs"]["radius"]) for s in stats])
+    if len(np.unique(sizes)) != len(sizes):
+        raise ValueError(f"the statistics files must have different radii, got {sorted(sizes)}")
+    order = np.argsort(sizes)
+    stats = [stats[k] for k in order]
+    return ScalingData(
+        sizes=sizes[order],
+        damage=[s["curves"]["damage"] for s in stats],
+        m_max=[s["curves"]["m_max"] for s in stats],
+        m_av=[s["curves"]["m_av"] for s in stats],
+        per_m_max=[s["per_realisation"]["m_max"] for s in stats],
+        per_m_av=[s["per_realisation"]["m_av"] for s in stats],
+        d_c=np.array([s["critical"]["d_c"] for s in stats]),
+        d_c_err=np.array([s["critical"]["d_c_err"] for s in stats]),
+        attrs=[s["attrs"] for s in stats],
+    )
+
+
+def _curves(data: ScalingData, ys, window):
+    return scaling.make_curves(data.sizes, data.damage, ys, window=window)
+
+
+def _derived_errors(fit) -> dict:
+    """nu, beta, gamma with errors from the 1%-rule bounds of 1/nu and the exponents (quadrature)."""
+    e = fit.errors
+    out = {}
+    inv = fit.inv_nu
+    m, p = e.get("inv_nu", (np.nan, np.nan))
+    out["nu"] = (fit.nu, (1 / inv - 1 / (inv + p), 1 / (inv - m) - 1 / inv))
+    for name, exp_name in (("beta", "beta_nu"), ("gamma", "gamma_nu")):
+        value = getattr(fit, name)
+        if value is None:
+            continue
+        em, ep = e.get(exp_name, (np.nan, np.nan))
+        rel_nu = np.array(out["nu"][1]) / fit.nu
+        rel_exp = np.array([em, ep]) / fit.params[exp_name]
+        out[name] = (value, tuple(abs(value) * np.hypot(rel_exp, rel_nu)))
+    return out
+
+
+def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, grid=9, log=True) -> dict:
+    """Single and joint collapses with both kinds of error, and the d_c(R) fit.
+
+    The damage window is ``d_c(R) +- half_window`` around the peaks of the sizes; search boxes
+    are wide around the expected values (d_c within the window, 0.2 <= 1/nu <= 2,
+    0 <= beta/nu <= 0.6, 0.5 <= gamma/nu <= 3).
+    """
+    window = (float(data.d_c.min() - half_window), float(data.d_c.max() + half_window))
+    box = {"d_c": (window[0] + 0.3 * half_window, window[1] - 0.3 * half_window), "inv_nu": (0.2, 2.0)}
+    order = _curves(data, data.m_max, window)
+    sus = _curves(data, data.m_av, window)
+    common = dict(grid=(grid, grid, grid), log=log)
+    fits = {
+        "order": scaling.fit_collapse(order, kind="order", exponent=(0.0, 0.6), **box, **common),
+        "susceptibility": scaling.fit_collapse(sus, kind="susceptibility", exponent=(0.5, 3.0), **box, **common),
+        "joint": scaling.fit_joint(order, sus, beta_nu=(0.0, 0.6), gamma_nu=(0.5, 3.0), grid=(grid,) * 4, log=log, **box),
+    }
+    rng = np.random.default_rng(seed)
+
+    def resample(which):
+        def draw(r):
+            picks = [r.integers(0, len(p), len(p)) for p in data.per_m_max]
+            mm = [p[k].mean(axis=0) for p, k in zip(data.per_m_max, picks)]
+            ma = [p[k].mean(axis=0) for p, k in zip(data.per_m_av, picks)]
+            if which == "order":
+                return _curves(data, mm, window)
+            if which == "susceptibility":
+                return _curves(data, ma, window)
+            return _curves(data, mm, window), _curves(data, ma, window)
+
+        return draw
+
+    boot = {}
+    if n_boot >= 2:
+        for name, fit in fits.items():
+            # a box around the full-data fit keeps the refits fast and on the same minimum
+            near = {"d_c": (fit.d_c - 0.05, fit.d_c + 0.05), "inv_nu": (max(0.05, fit.inv_nu * 0.5), fit.inv_nu * 1.6)}
+            if name == "joint":
+                kw = dict(beta_nu=(0.0, max(0.1, 2 * fit.exponent)), gamma_nu=(0.5 * fit.exponent2, 1.6 * fit.exponent2),
+                          grid=(5, 5, 5, 5), log=log, **near)
+            else:
+                kw = dict(kind=name, exponent=(0.0, max(0.1, 2 * fit.exponent)) if name == "order"
+                          else (0.5 * fit.exponent, 1.6 * fit.exponent), grid=(5, 5, 5), log=log, **near)
+            boot[name] = scaling.bootstrap_collapse(resample(name), n_boot, rng=rng, **kw)
+    shift = scaling.fit_dc_shift(data.sizes, data.d_c, d_c_err=data.d_c_err) if len(data.sizes) >= 3 else None
+    return {"window": window, "fits": fits, "bootstrap": boot, "dc_shift": shift, "sizes": data.sizes,
+            "d_c_of_R": data.d_c, "d_c_err_of_R": data.d_c_err}
+
+
+def _fmt(value, err=None, boot=None):
+    text = f"{value:8.4f}"
+    if err is not None:
+        text += f" (-{err[0]:.4f} +{err[1]:.4f})"
+    if boot is not None:
+        text += f" [68%: {boot.low:.4f} .. {boot.high:.4f}]"
+    return text
+
+
+def format_table(result: dict, *, reference: dict | None = None) -> str:
+    """A text table: each fit's parameters with 1%-rule errors (-/+) and bootstrap 68% intervals."""
+    lines = [f"damage window {result['window'][0]:.3f} .. {result['window'][1]:.3f}; sizes {[float(r) for r in result['sizes']]}"]
+    lines.append("d_c(R): " + ", ".join(f"R={r:g}: {d:.4f}+-{e:.4f}" for r, d, e in
+                                          zip(result["sizes"], result["d_c_of_R"], result["d_c_err_of_R"])))
+    for name, fit in result["fits"].items():
+        boot = result["bootstrap"].get(name, {})
+        lines.append(f"\n{name} collapse (P_b = {fit.quality:.4g})")
+        rows = dict(fit.params)
+        for key, value in rows.items():
+            ref = f"   exact 2D percolation {reference[key]:.4f}" if reference and key in reference else ""
+            lines.append(f"  {key:9s} {_fmt(value, fit.errors.get(key), boot.get(key))}{ref}")
+        for key, (value, err) in _derived_errors(fit).items():
+            ref = f"   exact 2D percolation {reference[key]:.4f}" if reference and key in reference else ""
+            lines.append(f"  {key:9s} {_fmt(value, err, boot.get(key))}{ref}")
+        if fit.on_edge:
+            lines.append(f"  warning: on the edge of the search box: {', '.join(fit.on_edge)}")
+    s = result["dc_shift"]
+    if s is None:
+        lines.append("\nd_c(R) = d_c(inf) + A R^(-1/nu): needs at least three radii")
+    else:
+        lines.append(f"\nd_c(R) = d_c(inf) + A R^(-1/nu): d_c(inf) = {s.d_c_inf:.4f} +- {s.d_c_inf_err:.4f}, "
+                     f"A = {s.A:.4g} +- {s.A_err:.3g}, 1/nu = {s.inv_nu:.4f} +- {s.inv_nu_err:.4f}")
+    return "\n".join(lines)
+
+
+def result_to_json(result: dict) -> str:
+    def fit_dict(fit):
+        return {"params": fit.params, "errors_1pct": {k: list(v) for k, v in fit.errors.items()},
+                "quality": fit.quality, "on_edge": list(fit.on_edge),
+                "derived": {k: {"value": v, "errors_1pct": list(e)} for k, (v, e) in _derived_errors(fit).items()}}
+
+    out = {
+        "window": result["window"],
+        "sizes": list(map(float, result["sizes"])),
+        "d_c_of_R": list(map(float, result["d_c_of_R"])),
+        "d_c_err_of_R": list(map(float, result["d_c_err_of_R"])),
+        "fits": {k: fit_dict(v) for k, v in result["fits"].items()},
+        "bootstrap": {k: {p: {"low": b.low, "median": b.median, "high": b.high, "std": b.std}
+                          for p, b in v.items()} for k, v in result["bootstrap"].items()},
+        "dc_shift": None if result["dc_shift"] is None else
+        {k: float(v) for k, v in vars(result["dc_shift"]).items() if np.isscalar(v)},
+        "percolation_2d": PERCOLATION_2D,
+    }
+    return json.dumps(out, indent=1, default=float)
+
+
+def plot_collapse(data: ScalingData, result: dict, png):
+    """Raw and collapsed curves of both quantities (the paper's Figs. 7 and 8 with insets) and Fig. 9."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fits = result["fits"]
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8))
+    for row, (name, ys, fit, sign) in enumerate(
+        (("<M_max>/M0", data.m_max, fits["joint"], -1), ("<M_av>", data.m_av, fits["joint"], +1))
+    ):
+        exponent = fit.exponent if sign < 0 else fit.exponent2
+        for r, d, y in zip(data.sizes, data.damage, ys):
+            axes[row, 0].plot(d, y, label=f"R = {r:g}")
+            x = (d - fit.d_c) * r**fit.inv_nu
+            axes[row, 1].plot(x, y * r ** (-sign * exponent), label=f"R = {r:g}")
+        axes[row, 0].set_xlabel("d")
+        axes[row, 0].set_ylabel(name)
+        axes[row, 0].axvspan(*result["window"], color="0.9")
+        axes[row, 1].set_xlabel("(d - d_c) R^(1/nu)")
+        axes[row, 1].set_ylabel(f"{name} R^({'-' if sign > 0 else ''}{'gamma' if sign > 0 else 'beta'}/nu)")
+        w = (result["window"][1] - result["window"][0]) * data.sizes.max() ** fit.inv_nu / 2
+        axes[row, 1].set_xlim(-w, w)
+        for ax in axes[row, :2]:
+            ax.set_yscale("log")
+            ax.legend(fontsize=7)
+    j = fits["joint"]
+    axes[0, 1].set_title(f"joint: d_c = {j.d_c:.4f}, 1/nu = {j.inv_nu:.3f}, beta/nu = {j.exponent:.3f}", fontsize=9)
+    axes[1, 1].set_title(f"gamma/nu = {j.exponent2:.3f}", fontsize=9)
+    s = result["dc_shift"]
+    ax = axes[0, 2]
+    if s is None:
+        ax.set_axis_off()
+        axes[1, 2].set_axis_off()
+        fig.tight_layout()
+        fig.savefig(png, dpi=120)
+        plt.close(fig)
+        return png
+    ax.errorbar(data.sizes, data.d_c - s.d_c_inf, data.d_c_err, fmt="o")
+    rr = np.geomspace(data.sizes.min(), data.sizes.max(), 50)
+    ax.plot(rr, s.A * rr ** (-s.inv_nu), "k--", label=f"A R^-{s.inv_nu:.3f}")
+    ax.set_xscale("log")
+    ax.set_yscale("symlog", linthresh=1e-3)
+    ax.set_xlabel("R")
+    ax.set_ylabel("d_c(R) - d_c(inf)")
+    ax.set_title(f"d_c(inf) = {s.d_c_inf:.4f}", fontsize=9)
+    ax.legend(fontsize=8)
+    axes[1, 2].set_axis_off()
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
+    return png
