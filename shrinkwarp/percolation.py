@@ -31,7 +31,7 @@ def run_percolation(params: Params, output, *, progress: bool = True):
     from tqdm.auto import tqdm
 
     start = time.perf_counter()
-    lattices, seeds, _ = build_lattices(params)
+    lattices, seeds, _ = build_lattices(params, with_omega=False)
     results = []
     for k, (lat, lat_seed) in enumerate(tqdm(list(zip(lattices, seeds)), disable=not progress, leave=False, unit="sample")):
         index = params.first_sample + k

@@ -25,22 +25,25 @@ def _prepare(radius, delta, seed, adhesion):
     from .timestep import omega_max_bound
 
     lattice = build_lattice(radius, delta=delta, seed=seed)
+    if adhesion is None:
+        return lattice, None
     return lattice, omega_max_bound(lattice, adhesion * lattice.mean_beam_stiffness)
 
 
-def build_lattices(params: Params, *, workers: int | None = None):
+def build_lattices(params: Params, *, workers: int | None = None, with_omega: bool = True):
     """Lattices, lattice seeds and omega_max of realisations first_sample .. first_sample + samples - 1.
 
     Building a lattice and bounding its fastest mode take about a second each at R = 120, so
     large ensembles use a process pool (``workers`` processes, default: all cores); the results
-    do not depend on it.
+    do not depend on it. ``with_omega=False`` skips the bound (percolation needs no time step).
     """
     import os
 
     seeds = [lattice_seed(params.seed, params.first_sample + k) for k in range(params.samples)]
-    args = [(params.radius, params.delta, s, params.adhesion) for s in seeds]
+    args = [(params.radius, params.delta, s, params.adhesion if with_omega else None) for s in seeds]
     workers = min(os.cpu_count() or 1, len(seeds)) if workers is None else workers
-    serial_seconds = 1.8 * (params.radius / 120.0) ** 2 * len(seeds)  # measured on one core
+    per_sample = 1.8 if with_omega else 1.1  # seconds at R = 120 on one core, measured
+    serial_seconds = per_sample * (params.radius / 120.0) ** 2 * len(seeds)
     if workers > 1 and serial_seconds > 8.0:
         from concurrent.futures import ProcessPoolExecutor
         import multiprocessing
