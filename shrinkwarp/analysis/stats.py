@@ -192,6 +192,9 @@ def read_stats(path) -> dict:
             raise RunFileError(f"{path}: not a shrinkwarp statistics file")
         if not bool(f.attrs.get("complete", False)):
             raise RunFileError(f"{path}: the analysis did not finish writing this file")
+        for group in ("curves", "per_realisation", "critical", "distributions"):
+            if group not in f:
+                raise RunFileError(f"{path}: /{group} is missing (written by an older shrinkwarp? rerun analyze)")
         out = {
             "attrs": dict(f.attrs),
             "curves": {k: v[()] for k, v in f["curves"].items()},
