@@ -128,7 +128,31 @@ def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, 
             boot[name] = scaling.bootstrap_collapse(resample(name), n_boot, rng=rng, **kw)
     shift = scaling.fit_dc_shift(data.sizes, data.d_c, d_c_err=data.d_c_err) if len(data.sizes) >= 3 else None
     return {"window": window, "fits": fits, "bootstrap": boot, "dc_shift": shift, "sizes": data.sizes,
-            "d_c_of_R": data.d_c, "d_c_err_of_R": data.d_c_err}
+            "d_c_of_R": data.d_c, "d_c_err_of_R": data.d_c_err,
+            "dc_shift_fixed": _shift_with_fixed_limit(data, fits["joint"].d_c)}
+
+
+def _shift_with_fixed_limit(data, d_c_inf):
+    """The paper's Fig. 9: d_c(R) - d_c(inf) = A R^(-1/nu) with d_c(inf) taken from the collapse.
+
+    Returns (A, A_err, inv_nu, inv_nu_err), NaN where the fit cannot be made (fewer than three
+    sizes, or a fit that does not converge, e.g. when d_c(R) - d_c(inf) changes sign).
+    """
+    from scipy.optimize import curve_fit
+
+    nan = (np.nan,) * 4
+    if len(data.sizes) < 3:
+        return nan
+    diff = data.d_c - d_c_inf
+    sigma = data.d_c_err if np.all(data.d_c_err > 0) else None
+    try:
+        guess = (diff[0] * data.sizes[0] ** 0.75, 0.75)
+        (a, x), cov = curve_fit(lambda r, a, x: a * r ** (-x), data.sizes, diff, p0=guess, sigma=sigma,
+                                absolute_sigma=sigma is not None, maxfev=20000)
+    except (RuntimeError, ValueError):
+        return nan
+    err = np.sqrt(np.diag(cov)) if np.all(np.isfinite(cov)) else (np.nan, np.nan)
+    return float(a), float(err[0]), float(x), float(err[1])
 
 
 def _fmt(value, err=None, boot=None):
@@ -157,11 +181,14 @@ def format_table(result: dict, *, reference: dict | None = None) -> str:
             lines.append(f"  {key:9s} {_fmt(value, err, boot.get(key))}{ref}")
         if fit.on_edge:
             lines.append(f"  warning: on the edge of the search box: {', '.join(fit.on_edge)}")
+    a, a_err, x, x_err = result["dc_shift_fixed"]
+    lines.append(f"\nd_c(R) - d_c(inf) = A R^(-1/nu) with d_c(inf) = {result['fits']['joint'].d_c:.4f} of the joint "
+                 f"collapse (the paper's Fig. 9): A = {a:.4g} +- {a_err:.3g}, 1/nu = {x:.4f} +- {x_err:.4f}")
     s = result["dc_shift"]
     if s is None:
-        lines.append("\nd_c(R) = d_c(inf) + A R^(-1/nu): needs at least three radii")
+        lines.append("d_c(R) = d_c(inf) + A R^(-1/nu), all free: needs at least three radii")
     else:
-        lines.append(f"\nd_c(R) = d_c(inf) + A R^(-1/nu): d_c(inf) = {s.d_c_inf:.4f} +- {s.d_c_inf_err:.4f}, "
+        lines.append(f"d_c(R) = d_c(inf) + A R^(-1/nu), all free: d_c(inf) = {s.d_c_inf:.4f} +- {s.d_c_inf_err:.4f}, "
                      f"A = {s.A:.4g} +- {s.A_err:.3g}, 1/nu = {s.inv_nu:.4f} +- {s.inv_nu_err:.4f}")
     return "\n".join(lines)
 
@@ -182,6 +209,7 @@ def result_to_json(result: dict) -> str:
                           for p, b in v.items()} for k, v in result["bootstrap"].items()},
         "dc_shift": None if result["dc_shift"] is None else
         {k: float(v) for k, v in vars(result["dc_shift"]).items() if np.isscalar(v)},
+        "dc_shift_fixed_limit": dict(zip(("A", "A_err", "inv_nu", "inv_nu_err"), result["dc_shift_fixed"])),
         "percolation_2d": PERCOLATION_2D,
     }
     return json.dumps(out, indent=1, default=float)
