@@ -244,10 +244,17 @@ def make_step_kernels(scalar):
         beam_force: wp.array(dtype=vec2),
         beam_torque: wp.array(dtype=vec2),
         damping: scalar,
+        sample_u_limit: wp.array(dtype=scalar),
+        sample_step: wp.array(dtype=int),
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
+        sample_diverged: wp.array(dtype=int),
     ):
-        """Gear corrector r_k += c_k (dt^2/2 a - r_2^p) with the cell's total load (MODEL.md 5)."""
+        """Gear corrector r_k += c_k (dt^2/2 a - r_2^p) with the cell's total load (MODEL.md 5).
+
+        A displacement that is not finite or exceeds the sample's limit, or a rotation beyond
+        1 rad, marks the sample as diverged at this step (``sample_diverged``), which stops it.
+        """
         i = wp.tid()
         k = cell_sample[i]
         if sample_active[k] == 0:
@@ -275,6 +282,11 @@ def make_step_kernels(scalar):
         gear_phi[3, i] = gear_phi[3, i] + scalar(GEAR_C3) * delta_phi
         gear_phi[4, i] = gear_phi[4, i] + scalar(GEAR_C4) * delta_phi
         gear_phi[5, i] = gear_phi[5, i] + scalar(GEAR_C5) * delta_phi
+        # written as "not within" so that NaN, which fails every comparison, is caught too
+        u_new = gear_u[0, i]
+        phi_new = gear_phi[0, i]
+        if not (wp.length(u_new) <= sample_u_limit[k] and wp.abs(phi_new) <= scalar(1.0)):
+            wp.atomic_max(sample_diverged, k, sample_step[k] + 1)
 
     @wp.kernel
     def check_breaking(
@@ -343,8 +355,10 @@ def make_step_kernels(scalar):
         sample_load_step: wp.array(dtype=int),
         sample_snapshot_damage: wp.array2d(dtype=int),
         sample_snapshot_step: wp.array2d(dtype=int),
+        sample_diverged: wp.array(dtype=int),
     ):
-        """Per sample: count the step, mark snapshots whose damage was reached, stop at d_max / eps_max.
+        """Per sample: count the step, mark snapshots whose damage was reached, stop at d_max / eps_max
+        or on divergence.
 
         A snapshot s is due when the broken count first reaches ``sample_snapshot_damage[k, s]``
         (a beam count); the step is recorded and ``capture_snapshots`` copies the state.
@@ -360,6 +374,8 @@ def make_step_kernels(scalar):
             if sample_snapshot_step[k, s] < 0 and broken >= sample_snapshot_damage[k, s]:
                 sample_snapshot_step[k, s] = step
         if broken >= sample_max_broken[k] or sample_load_step[k] >= sample_max_load_step[k]:
+            sample_active[k] = 0
+        if sample_diverged[k] >= 0:
             sample_active[k] = 0
 
     @wp.kernel

@@ -39,6 +39,7 @@ FLAGS = {
     "--snapshot-damages": ("snapshot_damages", "floats", "comma-separated damages at which to save the state"),
     "--precision": ("precision", str, "float32 or float64"),
     "--chunk-steps": ("chunk_steps", int, "steps per CUDA graph / progress update"),
+    "--on-divergence": ("on_divergence", str, "stop-realisation (default) or stop-run"),
 }
 
 
@@ -78,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-plot", action="store_true", help="do not write the PNG of the final crack pattern")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--no-breaking", action="store_true", help="disable breaking (elastic run)")
+    run.add_argument("--checkpoint-every", default="0", metavar="N",
+                     help="write the full state to OUTPUT.ckpt every N chunks (default 0: never)")
+    run.add_argument("--resume", action="store_true", help="continue from OUTPUT.ckpt (same parameters)")
 
     perc = sub.add_parser(
         "percolate",
@@ -131,7 +135,7 @@ def _params_from_args(args) -> tuple[Params, bool]:
     if args.no_breaking:
         flags["breaking"] = False
     values.update(flags)
-    demo = not values
+    demo = not values and not args.resume
     if demo:
         values = dict(DEMO)
     try:
@@ -163,7 +167,10 @@ def _cmd_run(args) -> int:
             "see `shrinkwarp run --help` for the parameters",
             file=sys.stderr,
         )
-    summary = run_ensemble(params, args.output, progress=not args.quiet)
+    every = _number(args.checkpoint_every, "checkpoint_every", int, "an integer >= 0", lambda v: v >= 0)
+    log = lambda text: print(f"shrinkwarp: warning: {text}", file=sys.stderr)  # noqa: E731
+    summary = run_ensemble(params, args.output, progress=not args.quiet, checkpoint_every=every,
+                           resume=args.resume, log=log)
     print(
         f"wrote {summary.path}: {params.samples} realisations, R = {params.radius:g}, "
         f"final damage {', '.join(f'{d:.3f}' for d in summary.final_damage)}, "

@@ -176,6 +176,9 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, omega_max=None,
     arrays["sample_dt"] = (np.array([s.dt for s in samples], dtype=np_scalar), scalar)
     arrays["sample_substrate"] = (np.array([s.substrate_stiffness for s in samples], dtype=np_scalar), scalar)
     arrays["sample_rate_dt"] = (np.array([params.rate * s.dt for s in samples], dtype=np_scalar), scalar)
+    # a cell that moved farther than twice the free shrinkage of the whole sample has diverged
+    limits = [2.0 * params.eps_max * float(np.max(np.linalg.norm(lat.cell_centroid, axis=1))) + 1.0 for lat in lattices]
+    arrays["sample_u_limit"] = (np.array(limits, dtype=np_scalar), scalar)
     arrays["sample_max_broken"] = (np.array([s.max_broken for s in samples], dtype=np.int32), wp.int32)
     arrays["sample_max_load_step"] = (np.array([s.max_load_step for s in samples], dtype=np.int32), wp.int32)
     snap = np.array([s.snapshot_broken for s in samples], dtype=np.int32).reshape(len(samples), -1)

@@ -54,6 +54,8 @@ class Params:
         precision: "float32" (default, displacement formulation) or "float64".
         device: Warp device, "cpu" or "cuda:N".
         chunk_steps: Steps per captured CUDA graph / between host reads of the counters.
+        on_divergence: "stop-realisation" (the others go on) or "stop-run" when a realisation's
+            state becomes non-finite or absurd; either way every result so far is written.
     """
 
     radius: float = 15.0
@@ -77,6 +79,7 @@ class Params:
     precision: str = "float32"
     device: str = "cpu"
     chunk_steps: int = 500
+    on_divergence: str = "stop-realisation"
 
     def __post_init__(self):
         damages = self.snapshot_damages
@@ -111,6 +114,8 @@ class Params:
         ):
             raise ParameterError("device", "'cpu' or 'cuda:N'", self.device)
         _check_int(self.chunk_steps, "chunk_steps", "an integer >= 1", lambda v: v >= 1)
+        if self.on_divergence not in ("stop-realisation", "stop-run"):
+            raise ParameterError("on_divergence", "'stop-realisation' or 'stop-run'", self.on_divergence)
 
     def replace(self, **changes) -> Params:
         """A copy with some fields changed (validated again)."""

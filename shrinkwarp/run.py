@@ -86,6 +86,7 @@ def collect_results(model, solver) -> list[RealisationResult]:
         taken = snap_step[k, :num_snap]
         intact_at = np.array([(steps < 0) | (steps > t) if t >= 0 else np.zeros(len(steps), bool) for t in taken])
         broken = int(counters["broken"][k])
+        diverged = int(counters["diverged"][k])
         attrs = {
             "index": info.index,
             "lattice_seed": info.lattice_seed,
@@ -99,7 +100,10 @@ def collect_results(model, solver) -> list[RealisationResult]:
             "final_step": int(counters["step"][k]),
             "final_strain": params.rate * info.dt * int(counters["load_step"][k]),
             "final_damage": broken / info.num_beams,
-            "stop_reason": "d_max" if broken >= info.max_broken else "eps_max",
+            "stop_reason": "diverged" if diverged >= 0 else (
+                "d_max" if broken >= info.max_broken else (
+                    "eps_max" if counters["load_step"][k] >= info.max_load_step else "run stopped")),
+            "diverged_step": diverged,
         }
         results.append(
             RealisationResult(
@@ -139,21 +143,109 @@ class RunSummary:
     final_strain: np.ndarray
 
 
-def run_ensemble(params: Params, output, *, progress: bool = True) -> RunSummary:
-    """Simulate ``params.samples`` realisations batched on ``params.device`` and write ``output``."""
+def checkpoint_path(output) -> Path:
+    """Where the checkpoint of a run writing ``output`` lives: beside it, ``OUTPUT.ckpt``."""
+    output = Path(output)
+    return output.with_name(output.name + ".ckpt")
+
+
+def save_checkpoint(path, params: Params, solver, *, wall_time: float):
+    """Write the whole solver state atomically (temporary file, then rename).
+
+    A crash while writing leaves the previous checkpoint as it was.
+    """
+    import json
+    import os
+
+    import h5py
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["format"] = "shrinkwarp.checkpoint"
+        f.attrs["format_version"] = 1
+        f.attrs["shrinkwarp_version"] = __version__
+        f.attrs["params_json"] = json.dumps(params.to_dict(), sort_keys=True)
+        f.attrs["wall_time"] = wall_time
+        for name, values in solver.state_arrays().items():
+            f.create_dataset(name, data=values)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path, params: Params) -> tuple[dict, float]:
+    """State arrays and elapsed wall time of a checkpoint; its parameters must equal ``params``."""
+    import json
+
+    import h5py
+
+    from .io import RunFileError
+
+    try:
+        f = h5py.File(path, "r")
+    except OSError:
+        raise RunFileError(f"{path}: not a readable checkpoint") from None
+    with f:
+        if f.attrs.get("format") != "shrinkwarp.checkpoint":
+            raise RunFileError(f"{path}: not a shrinkwarp checkpoint")
+        saved = json.loads(f.attrs["params_json"])
+        wanted = json.loads(json.dumps(params.to_dict(), sort_keys=True))
+        if saved != wanted:
+            diff = sorted(k for k in saved.keys() | wanted.keys() if saved.get(k) != wanted.get(k))
+            raise RunFileError(f"{path}: the checkpoint was made with other parameters ({', '.join(diff)})")
+        return {name: f[name][()] for name in f}, float(f.attrs["wall_time"])
+
+
+def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_every: int = 0,
+                 resume: bool = False, log=print) -> RunSummary:
+    """Simulate ``params.samples`` realisations batched on ``params.device`` and write ``output``.
+
+    Args:
+        checkpoint_every: write the full state to ``OUTPUT.ckpt`` every this many chunks (0: never).
+        resume: continue from ``OUTPUT.ckpt`` (made with the same parameters).
+        log: where messages about diverging realisations go.
+    """
     import warp as wp
 
     from .model import build_model
     from .solver import Solver
 
     start = time.perf_counter()
+    ckpt = checkpoint_path(output)
     lattices, seeds, omegas = build_lattices(params)
     model = build_model(lattices, params, lattice_seeds=seeds, omega_max=omegas)
     lattice_time = time.perf_counter() - start
     solver = Solver(model)
-    stats = solver.run(progress=progress)
+    earlier = 0.0
+    if resume:
+        if not ckpt.is_file():
+            from .io import RunFileError
+
+            raise RunFileError(f"{ckpt}: no checkpoint to resume from")
+        arrays, earlier = load_checkpoint(ckpt, params)
+        solver.load_state(arrays)
+    reported = set(np.flatnonzero(solver.counters()["diverged"] >= 0))
+    chunks = 0
+
+    def on_chunk(counters):
+        nonlocal chunks
+        chunks += 1
+        stop = False
+        for k in np.flatnonzero(counters["diverged"] >= 0):
+            if k not in reported:
+                reported.add(k)
+                info = model.samples[k]
+                log(f"realisation {info.index} diverged at step {counters['diverged'][k]} (t = "
+                    f"{counters['diverged'][k] * info.dt:.4g}): a displacement became non-finite or absurd; the "
+                    f"likely cause is a time step too large for the stiffness (dt = {info.dt:.4g}, omega_max dt = "
+                    f"{info.omega_max * info.dt:.3f}; try a smaller --c-dt or --dt)")
+                stop = stop or params.on_divergence == "stop-run"
+        if checkpoint_every and chunks % checkpoint_every == 0 and counters["active"].any():
+            save_checkpoint(ckpt, params, solver, wall_time=earlier + time.perf_counter() - start)
+        return stop
+
+    stats = solver.run(progress=progress, on_chunk=on_chunk)
     results = collect_results(model, solver)
-    wall = time.perf_counter() - start
+    wall = earlier + time.perf_counter() - start
     attrs = {
         "mode": "simulation",
         "shrinkwarp_version": __version__,
@@ -166,9 +258,10 @@ def run_ensemble(params: Params, output, *, progress: bool = True) -> RunSummary
         "lattice_seed_rule": "numpy SeedSequence([seed, index]).generate_state(1, uint32)[0]",
     }
     path = write_run(output, params=params.to_dict(), attrs=attrs, realisations=results)
+    ckpt.unlink(missing_ok=True)
     return RunSummary(
         path=path,
-        wall_time=time.perf_counter() - start,
+        wall_time=earlier + time.perf_counter() - start,
         lattice_time=lattice_time,
         solve_time=stats["wall_time"],
         cell_steps_per_second=stats["cell_steps_per_second"],

@@ -71,7 +71,8 @@ class Solver:
                 [
                     m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry,
                     s.sample_active, m.sample_dt, m.sample_substrate, self.beam_force,
-                    self.beam_torque, self._damping, s.gear_u, s.gear_phi,
+                    self.beam_torque, self._damping, m.sample_u_limit, s.sample_step, s.gear_u, s.gear_phi,
+                    s.sample_diverged,
                 ],
             ),
             "check_breaking": launch(
@@ -91,6 +92,7 @@ class Solver:
                 [
                     m.sample_max_broken, m.sample_max_load_step, s.sample_broken, s.sample_active,
                     s.sample_step, s.sample_load_step, m.sample_snapshot_damage, s.sample_snapshot_step,
+                    s.sample_diverged,
                 ],
             ),
             "capture_snapshots": launch(
@@ -141,48 +143,69 @@ class Solver:
             "load_step": s.sample_load_step.numpy(),
             "broken": s.sample_broken.numpy(),
             "active": s.sample_active.numpy().astype(bool),
+            "diverged": s.sample_diverged.numpy(),
         }
 
-    def run(self, *, progress: bool = True, max_chunks: int | None = None) -> dict:
-        """Step until every realisation has stopped (d_max or eps_max); returns wall-time statistics.
+    def run(self, *, progress: bool = True, max_chunks: int | None = None, on_chunk=None) -> dict:
+        """Step until every realisation has stopped (d_max, eps_max or divergence).
 
-        A tqdm bar shows the shrinkage strain of the slowest realisation, the mean damage and
-        the steps per second.
+        A tqdm bar shows the shrinkage strain of the slowest running realisation, the mean damage
+        and the steps per second. ``on_chunk(counters)`` is called after every chunk with the
+        per-sample counters (for checkpoints and messages); if it returns True the run stops.
+        Returns wall time, steps taken and useful cell-steps per second of this call.
         """
         from tqdm.auto import tqdm
 
         m = self.model
         chunk = m.params.chunk_steps
-        total_steps = int(max(s.max_load_step for s in m.samples))
+        cells = np.array([s.num_cells for s in m.samples])
         num_beams = np.array([s.num_beams for s in m.samples])
         rate_dt = np.array([m.params.rate * s.dt for s in m.samples])
-        bar = tqdm(total=total_steps, unit="step", disable=not progress, dynamic_ncols=True, leave=False)
+        counters = self.counters()
+        first_steps = counters["step"].copy()
+        total_steps = int(max(s.max_load_step for s in m.samples))
+        bar = tqdm(total=total_steps, initial=int(counters["step"].max()), unit="step", disable=not progress,
+                   dynamic_ncols=True, leave=False)
         start = time.perf_counter()
-        steps_done = 0
         chunks = 0
         try:
-            counters = self.counters()
             while counters["active"].any():
                 self.simulate(chunk)
-                steps_done += chunk
                 chunks += 1
                 counters = self.counters()
-                strain = float(np.min(rate_dt * counters["load_step"]))
+                running = counters["active"]
+                strain = float(np.min((rate_dt * counters["load_step"])[running])) if running.any() else float(
+                    np.max(rate_dt * counters["load_step"]))
                 damage = float(np.mean(counters["broken"] / num_beams))
-                bar.set_postfix(strain=f"{strain:.4f}", damage=f"{damage:.3f}", active=int(counters["active"].sum()))
-                bar.update(min(chunk, total_steps - bar.n))
+                bar.set_postfix(strain=f"{strain:.4f}", damage=f"{damage:.3f}", active=int(running.sum()))
+                bar.update(max(0, min(int(counters["step"].max()), total_steps) - bar.n))
+                if on_chunk is not None and on_chunk(counters):
+                    break
                 if max_chunks is not None and chunks >= max_chunks:
                     break
         finally:
             bar.close()
         wall = time.perf_counter() - start
+        useful = float(np.sum((counters["step"] - first_steps) * cells))
         return {
             "wall_time": wall,
-            "steps": steps_done,
-            "cell_steps_per_second": float(np.sum(counters["step"] * [s.num_cells for s in m.samples]) / wall)
-            if wall > 0
-            else float("nan"),
+            "chunks": chunks,
+            "cell_steps_per_second": useful / wall if wall > 0 else float("nan"),
         }
+
+    # -- state as host arrays (checkpoints) -------------------------------------------------
+
+    def state_arrays(self) -> dict:
+        """Every array of the State as a host copy, by attribute name."""
+        return {name: a.numpy() for name, a in vars(self.state).items() if isinstance(a, wp.array)}
+
+    def load_state(self, arrays: dict):
+        """Restore the State from ``state_arrays()`` output (shapes and names must match)."""
+        for name, a in vars(self.state).items():
+            if isinstance(a, wp.array):
+                if name not in arrays or tuple(arrays[name].shape[: a.ndim]) != tuple(a.shape):
+                    raise ValueError(f"checkpoint array {name} is missing or has the wrong shape")
+                a.assign(arrays[name])
 
     # -- diagnostics ------------------------------------------------------------------------
 

@@ -22,7 +22,9 @@ class State:
         sample_step: (K,) int32 steps taken; time = step * dt.
         sample_load_step: (K,) int32 loading steps taken; eps_s = rate * dt * load_step.
         sample_broken: (K,) int32 broken beams.
-        sample_active: (K,) int32, 1 while the realisation runs, 0 once it reached d_max or eps_max.
+        sample_active: (K,) int32, 1 while the realisation runs, 0 once it reached d_max or eps_max
+            or diverged.
+        sample_diverged: (K,) int32, step at which the state became non-finite or absurd, -1 if never.
         sample_snapshot_step: (K, S) int32, step at which snapshot s was taken, -1 before.
         snapshot_u: (S, N) vec2 displacements at the snapshots; snapshot_phi: (S, N) rotations.
     """
@@ -41,6 +43,7 @@ class State:
         self.sample_load_step = wp.zeros(k, dtype=wp.int32, device=device)
         self.sample_broken = wp.zeros(k, dtype=wp.int32, device=device)
         self.sample_active = wp.ones(k, dtype=wp.int32, device=device)
+        self.sample_diverged = wp.full(k, -1, dtype=wp.int32, device=device)
         self.sample_snapshot_step = wp.full((k, max(s, 1)), -1, dtype=wp.int32, device=device)
         self.snapshot_u = wp.zeros((max(s, 1), n), dtype=vec2, device=device)
         self.snapshot_phi = wp.zeros((max(s, 1), n), dtype=scalar, device=device)
