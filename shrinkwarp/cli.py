@@ -109,6 +109,19 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--pm-damages", default=None, help="comma-separated damages for p(m) (default 0.5, 1, 1.5 x d_c)")
     ana.add_argument("--no-plot", action="store_true", help="no PNGs")
 
+    sw = sub.add_parser(
+        "sweep",
+        help="run a campaign (grid of parameters x realisation batches) on a dask.distributed cluster",
+        description="Expand a campaign TOML into jobs, each a batch of realisations written to its own file, and run "
+        "them on a LocalCluster (one worker per GPU, or CPU workers) or on an existing scheduler. Finished jobs are "
+        "skipped, interrupted ones resume from their checkpoints.",
+    )
+    sw.add_argument("campaign", type=Path, help="campaign TOML file")
+    sw.add_argument("--scheduler", default=None, help="address of an existing dask scheduler (e.g. tcp://host:8786)")
+    sw.add_argument("--workers", default=None, help="CPU workers of the local cluster (default 2)")
+    sw.add_argument("--dry-run", action="store_true", help="list the jobs and what is left to do, run nothing")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+
     col = sub.add_parser(
         "collapse",
         help="finite-size scaling collapse of statistics files (one per R)",
@@ -259,6 +272,29 @@ def _cmd_collapse(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .sweep import expand_jobs, is_complete, load_campaign, run_sweep
+
+    workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1", lambda v: v >= 1)
+    jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
+    if args.dry_run:
+        for job in jobs:
+            p = job.params
+            state = "done" if is_complete(job.path) else "to run"
+            print(f"{job.name}: R = {p.radius:g}, adhesion = {p.adhesion:g}, realisations "
+                  f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device} -> {job.path} [{state}]")
+        print(f"{len(jobs)} jobs, {sum(not is_complete(j.path) for j in jobs)} to run")
+        return 0
+    records = run_sweep(jobs, scheduler=args.scheduler, workers=workers, progress=not args.quiet)
+    counts = {}
+    for r in records:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+        if r["status"] == "failed":
+            print(f"shrinkwarp: job {r['job']} failed: {r['error']}", file=sys.stderr)
+    print(f"{len(jobs)} jobs: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
+    return 1 if counts.get("failed") else 0
+
+
 def _check_output(path: Path):
     if path.parent and not path.parent.exists():
         raise ParameterError("output", "a path in an existing directory", str(path))
@@ -283,6 +319,8 @@ def main(argv=None) -> int:
             return _cmd_analyze(args)
         if args.command == "collapse":
             return _cmd_collapse(args)
+        if args.command == "sweep":
+            return _cmd_sweep(args)
     except RunFileError as exc:
         print(f"shrinkwarp: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,194 @@
+"""``shrinkwarp sweep``: a parameter study as independent jobs on a dask.distributed cluster.
+
+A campaign file (TOML) names a base parameter set, a grid of parameter lists whose cartesian
+product is swept, and the number of realisations per grid point, split into jobs of
+``samples_per_job`` realisations (``first_sample`` offsets, so a job's realisations are those of
+one big run)::
+
+    [campaign]
+    name = "adhesion"
+    output_dir = "sweep_out"
+    samples = 100            # realisations per grid point
+    samples_per_job = 25
+    checkpoint_every = 10    # chunks between checkpoints of a running job
+
+    [base]                   # any Params field
+    rate = 1e-5
+    device = "cuda"          # "cuda": each worker uses its own GPU (worker k -> cuda:k)
+
+    [grid]                   # lists; every combination is a grid point
+    radius = [30, 60]
+    adhesion = [0.08, 1.0]
+
+Each job writes its own run file. A job whose file is complete is skipped, so rerunning a
+finished sweep does no work; a job with a checkpoint resumes from it; a job on a worker that dies
+is rerun elsewhere (and resumes from its checkpoint). By default the jobs run on a LocalCluster on
+this machine (one worker per GPU, or CPU workers); ``--scheduler ADDRESS`` uses an existing
+scheduler instead, which is how a SLURM or Kubernetes cluster is reached (dask-jobqueue,
+dask-kubernetes: start the cluster there and pass its scheduler address).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from .params import PARAM_NAMES, Params, ParameterError
+
+__all__ = ["Job", "load_campaign", "expand_jobs", "run_job", "run_sweep"]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One batch of realisations of one grid point, written to ``path``."""
+
+    name: str
+    params: Params
+    path: Path
+    checkpoint_every: int
+
+
+def load_campaign(path) -> dict:
+    """Read and check a campaign file; raises ParameterError naming the problem."""
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ParameterError("campaign", "a readable TOML file", f"{path}: {exc.strerror}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError("campaign", "a valid UTF-8 TOML file", f"{path}: {exc}") from None
+    unknown = set(data) - {"campaign", "base", "grid"}
+    if unknown:
+        raise ParameterError("campaign", "tables [campaign], [base] and [grid]", ", ".join(sorted(unknown)))
+    campaign = data.get("campaign", {})
+    for key in campaign:
+        if key not in ("name", "output_dir", "samples", "samples_per_job", "checkpoint_every"):
+            raise ParameterError("campaign", "keys name, output_dir, samples, samples_per_job, checkpoint_every", key)
+    for table in ("base", "grid"):
+        for key in data.get(table, {}):
+            if key.replace("-", "_") not in PARAM_NAMES or key in ("samples", "first_sample"):
+                raise ParameterError(table, "Params fields other than samples and first_sample", key)
+    for key, values in data.get("grid", {}).items():
+        if not isinstance(values, list) or not values:
+            raise ParameterError(f"grid.{key}", "a non-empty list", values)
+    return data
+
+
+def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
+    """The jobs of a campaign: grid points x realisation batches, in a fixed order."""
+    meta = campaign.get("campaign", {})
+    name = str(meta.get("name", "sweep"))
+    out = Path(meta.get("output_dir", "sweep_out"))
+    if root is not None and not out.is_absolute():
+        out = root / out
+    samples = meta.get("samples", 4)
+    per_job = meta.get("samples_per_job", samples)
+    every = meta.get("checkpoint_every", 10)
+    for key, value, ok in (("samples", samples, samples >= 1 if isinstance(samples, int) else False),
+                           ("samples_per_job", per_job, per_job >= 1 if isinstance(per_job, int) else False),
+                           ("checkpoint_every", every, every >= 0 if isinstance(every, int) else False)):
+        if not ok or isinstance(value, bool):
+            raise ParameterError(f"campaign.{key}", "a positive integer", value)
+    base = {k.replace("-", "_"): v for k, v in campaign.get("base", {}).items()}
+    grid = {k.replace("-", "_"): v for k, v in campaign.get("grid", {}).items()}
+    keys = sorted(grid)
+    jobs = []
+    for point in itertools.product(*(grid[k] for k in keys)):
+        values = dict(base, **dict(zip(keys, point)))
+        label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in zip(keys, point))
+        for j in range(math.ceil(samples / per_job)):
+            first = j * per_job
+            count = min(per_job, samples - first)
+            params = Params(**values, samples=count, first_sample=first)
+            stem = f"{name}_{label}_s{first:05d}" if label else f"{name}_s{first:05d}"
+            jobs.append(Job(name=stem, params=params, path=out / f"{stem}.h5", checkpoint_every=every))
+    return jobs
+
+
+def is_complete(path: Path) -> bool:
+    """Whether a run file exists and says it is complete."""
+    from .io import RunFileError, open_run
+
+    try:
+        with open_run(path):
+            return True
+    except RunFileError:
+        return False
+
+
+def run_job(job: Job) -> dict:
+    """Run (or resume, or skip) one job on this worker; returns what happened."""
+    from .run import checkpoint_path, run_ensemble
+
+    if is_complete(job.path):
+        return {"job": job.name, "status": "skipped"}
+    params = job.params
+    if params.device == "cuda":
+        params = params.replace(device=f"cuda:{_worker_index()}")
+    job.path.parent.mkdir(parents=True, exist_ok=True)
+    resume = checkpoint_path(job.path).is_file()
+    summary = run_ensemble(params, job.path, progress=False, checkpoint_every=job.checkpoint_every, resume=resume)
+    return {"job": job.name, "status": "resumed" if resume else "ran", "wall_time": summary.wall_time,
+            "device": params.device}
+
+
+def _worker_index() -> int:
+    try:
+        from distributed import get_worker
+
+        return int(get_worker().name)
+    except (ImportError, ValueError, TypeError):
+        return 0
+
+
+def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | None = None,
+              device_count: int | None = None, progress: bool = True, retries: int = 3) -> list[dict]:
+    """Run the jobs that are not finished on a dask.distributed cluster; returns one record per job.
+
+    Without ``scheduler`` a LocalCluster is started: one worker per GPU when the jobs use CUDA
+    (``device_count``, default: the GPUs Warp sees), else ``workers`` CPU workers (default 2).
+    """
+    from distributed import Client, LocalCluster, as_completed
+    from tqdm.auto import tqdm
+
+    todo = [job for job in jobs if not is_complete(job.path)]
+    records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
+    if not todo:
+        return records
+    cluster = None
+    if scheduler is None:
+        uses_cuda = any(job.params.device.startswith("cuda") for job in todo)
+        if uses_cuda and device_count is None:
+            from .device import available_devices
+
+            device_count = max(1, sum(d.startswith("cuda") for d in available_devices()))
+        n = device_count if uses_cuda else (workers or 2)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = {client.submit(run_job, job, key=f"job-{job.name}", retries=retries, pure=False): job
+                   for job in todo}
+        failed = 0
+        bar = tqdm(total=len(todo), unit="job", disable=not progress)
+        for future in as_completed(futures):
+            job = futures[future]
+            try:
+                records.append(future.result())
+            except Exception as exc:  # noqa: BLE001 - a failed job is reported, the sweep goes on
+                failed += 1
+                records.append({"job": job.name, "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
+            done = len(records) - (len(jobs) - len(todo))
+            running = sum(len(tasks) for tasks in client.processing().values())
+            bar.update(1)
+            bar.set_postfix(done=done - failed, running=running, queued=len(todo) - done - running, failed=failed)
+        bar.close()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return records

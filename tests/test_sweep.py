@@ -1,0 +1,103 @@
+"""Sweeps on a 2-worker dask LocalCluster: completion, a worker killed mid-job, reruns that do no work."""
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from shrinkwarp.params import ParameterError
+from shrinkwarp.run import checkpoint_path, run_ensemble
+from shrinkwarp.sweep import expand_jobs, load_campaign, run_sweep
+from test_run import _datasets
+
+distributed = pytest.importorskip("distributed")
+
+CAMPAIGN = """
+[campaign]
+name = "t"
+output_dir = "out"
+samples = 4
+samples_per_job = 2
+checkpoint_every = 1
+
+[base]
+rate = 1e-4
+d_max = 0.25
+chunk_steps = 50
+snapshot_damages = [0.1]
+
+[grid]
+radius = [5, 6]
+"""
+
+
+@pytest.fixture
+def campaign(tmp_path):
+    path = tmp_path / "campaign.toml"
+    path.write_text(CAMPAIGN)
+    return path
+
+
+def test_expand_jobs(campaign):
+    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
+    assert [j.name for j in jobs] == ["t_radius5_s00000", "t_radius5_s00002", "t_radius6_s00000", "t_radius6_s00002"]
+    assert [(j.params.radius, j.params.first_sample, j.params.samples) for j in jobs] == [
+        (5, 0, 2), (5, 2, 2), (6, 0, 2), (6, 2, 2)]
+    assert all(j.path.parent == campaign.parent / "out" for j in jobs)
+
+
+@pytest.mark.parametrize("text, name", [
+    ("[grid]\nradius = 5\n", "grid.radius"),
+    ("[grid]\nfrobnicate = [1]\n", "grid"),
+    ("[base]\nsamples = 3\n", "base"),
+    ("[campaign]\nsamples = 0\n", "campaign.samples"),
+    ("[extra]\n", "campaign"),
+])
+def test_bad_campaigns(tmp_path, text, name):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ParameterError) as info:
+        expand_jobs(load_campaign(path), root=tmp_path)
+    assert info.value.name == name
+
+
+def test_sweep_survives_a_killed_worker_and_reruns_do_nothing(campaign):
+    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = distributed.Client(cluster)
+    killed = []
+
+    def kill_a_busy_worker():
+        deadline = time.time() + 120
+        while time.time() < deadline and not killed:
+            busy = [w for w, tasks in client.processing().items() if tasks]
+            if busy and any(checkpoint_path(j.path).exists() for j in jobs):
+                pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_a_busy_worker)
+    killer.start()
+    try:
+        records = run_sweep(jobs, scheduler=cluster.scheduler_address, progress=False)
+    finally:
+        killer.join()
+        client.close()
+        cluster.close()
+    assert killed, "no worker was killed mid-job"
+    assert sorted(r["status"] for r in records) in (["ran"] * 3 + ["resumed"], ["ran"] * 4)
+    for job in jobs:
+        assert job.path.exists() and not checkpoint_path(job.path).exists()
+        reference = job.path.with_name("reference.h5")
+        run_ensemble(job.params, reference, progress=False)
+        first, second = _datasets(reference), _datasets(job.path)
+        assert first.keys() == second.keys()
+        for key in first:
+            np.testing.assert_array_equal(first[key], second[key], err_msg=f"{job.name}: {key}")
+        reference.unlink()
+    again = run_sweep(jobs, progress=False)
+    assert [r["status"] for r in again] == ["skipped"] * 4
