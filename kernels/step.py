@@ -93,6 +93,7 @@ def make_step_kernels(scalar):
         beam_bending: wp.array(dtype=scalar),
         beam_break_step: wp.array(dtype=int),
         beam_edge_normal: wp.array(dtype=vec2),
+        beam_edge_midpoint: wp.array(dtype=vec2),
         cell_vertex_start: wp.array(dtype=int),
         cell_radius: wp.array(dtype=scalar),
         vertex_local: wp.array(dtype=vec2),
@@ -133,10 +134,13 @@ def make_step_kernels(scalar):
             beam_force[b] = f
             beam_torque[b] = vec2(ti, tj)
             return
-        # Broken: contact between the two former neighbours, in a frame centred on cell i's rest
-        # centroid so that float32 resolves the thin overlap.
-        x_i = gear_u[0, i]
-        x_j = beam_rest_vector[b] + gear_u[0, j]
+        # Broken: contact between the two former neighbours, in a frame centred on the midpoint of
+        # their former shared edge. The overlap is a thin sliver along that edge; with the origin on
+        # it, the Green's-theorem terms cross(s0, s1) stay small, and float32 rounding of the
+        # crossing points (large along nearly parallel faces) no longer multiplies a lever arm.
+        midpoint = beam_edge_midpoint[b]
+        x_i = gear_u[0, i] - midpoint
+        x_j = beam_rest_vector[b] + gear_u[0, j] - midpoint
         # At rest the shared edge separates the two polygons along its normal n. Translations move
         # each polygon's extent along n by u.n, a rotation by phi moves no vertex farther than
         # |phi| r: so once the crack has opened by more than that, they cannot overlap. This O(1)
@@ -304,6 +308,7 @@ def make_step_kernels(scalar):
         theta_th: scalar,
         compression_breaks: int,
         enabled: int,
+        sample_diverged: wp.array(dtype=int),
         beam_break_step: wp.array(dtype=int),
         beam_break_value: wp.array(dtype=scalar),
         beam_break_strain: wp.array(dtype=scalar),
@@ -318,8 +323,8 @@ def make_step_kernels(scalar):
         """
         b = wp.tid()
         k = beam_sample[b]
-        if enabled == 0 or sample_active[k] == 0 or beam_break_step[b] >= 0:
-            return
+        if enabled == 0 or sample_active[k] == 0 or beam_break_step[b] >= 0 or sample_diverged[k] >= 0:
+            return  # a diverged state (flagged by correct in this step) breaks nothing
         i = beam_cells[b, 0]
         j = beam_cells[b, 1]
         strain = sample_strain(sample_rate_dt[k], sample_load_step[k] + 1)

@@ -50,7 +50,9 @@ class Model:
     Beam arrays (length N_B): ``beam_cells`` (N_B, 2), ``beam_sample``, ``beam_rest_vector``
     (c_j - c_i), ``beam_rest_length`` (l0), ``beam_stiffness`` (D_b = E S0 h / l0),
     ``beam_bending`` (2 E I / l0 with I = h S0^3 / 12), ``beam_edge_normal`` (unit normal of the
-    shared edge at rest, from i to j: the separating axis tried first by the contact test).
+    shared edge at rest, from i to j: the separating axis tried first by the contact test),
+    ``beam_edge_midpoint`` (midpoint of that edge relative to c_i: the origin of the contact
+    computation).
 
     Sample arrays (length K): ``sample_dt``, ``sample_substrate`` (D_s), ``sample_rate_dt``
     (s dt, the strain per loading step), ``sample_max_broken`` (beams broken at d_max),
@@ -159,6 +161,7 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, omega_max=None,
         parts["beam_stiffness"].append(lat.beam_stiffness)
         parts["beam_bending"].append(2.0 * lat.beam_inertia / lat.beam_rest_length)
         parts["beam_edge_normal"].append(_edge_normals(lat))
+        parts["beam_edge_midpoint"].append(lat.beam_edge.mean(axis=1) - centroid[lat.beam_cells[:, 0]])
         cell_offset += n
         beam_offset += nb
         vertex_offset += len(local)
@@ -205,6 +208,7 @@ _ARRAY_NAMES = {
     "beam_stiffness": (None, "scalar"),
     "beam_bending": (None, "scalar"),
     "beam_edge_normal": (None, "vec2"),
+    "beam_edge_midpoint": (None, "vec2"),
 }
 
 

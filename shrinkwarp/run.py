@@ -173,7 +173,8 @@ def save_checkpoint(path, params: Params, solver, *, wall_time: float):
 
 
 def load_checkpoint(path, params: Params) -> tuple[dict, float]:
-    """State arrays and elapsed wall time of a checkpoint; its parameters must equal ``params``."""
+    """State arrays and elapsed wall time of a checkpoint; its parameters must equal ``params``
+    (except the device and the chunk length, which do not change the physics)."""
     import json
 
     import h5py
@@ -187,8 +188,10 @@ def load_checkpoint(path, params: Params) -> tuple[dict, float]:
     with f:
         if f.attrs.get("format") != "shrinkwarp.checkpoint":
             raise RunFileError(f"{path}: not a shrinkwarp checkpoint")
-        saved = json.loads(f.attrs["params_json"])
-        wanted = json.loads(json.dumps(params.to_dict(), sort_keys=True))
+        # a job retried on another worker may run on another GPU, with other chunks: same physics
+        neutral = ("device", "chunk_steps")
+        saved = {k: v for k, v in json.loads(f.attrs["params_json"]).items() if k not in neutral}
+        wanted = {k: v for k, v in json.loads(json.dumps(params.to_dict(), sort_keys=True)).items() if k not in neutral}
         if saved != wanted:
             diff = sorted(k for k in saved.keys() | wanted.keys() if saved.get(k) != wanted.get(k))
             raise RunFileError(f"{path}: the checkpoint was made with other parameters ({', '.join(diff)})")

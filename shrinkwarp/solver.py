@@ -59,7 +59,8 @@ class Solver:
                 m.num_beams,
                 [
                     m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
-                    m.beam_stiffness, m.beam_bending, s.beam_break_step, m.beam_edge_normal, m.cell_vertex_start,
+                    m.beam_stiffness, m.beam_bending, s.beam_break_step, m.beam_edge_normal, m.beam_edge_midpoint,
+                    m.cell_vertex_start,
                     m.cell_radius, m.vertex_local, s.sample_active, m.sample_rate_dt,
                     s.sample_load_step, s.gear_u, s.gear_phi, contact_modulus,
                     self.beam_force, self.beam_torque,
@@ -81,7 +82,7 @@ class Solver:
                 [
                     m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
                     s.sample_active, m.sample_rate_dt, s.sample_step, s.sample_load_step,
-                    s.gear_u, s.gear_phi, eps_th, theta_th, compression_breaks, breaking,
+                    s.gear_u, s.gear_phi, eps_th, theta_th, compression_breaks, breaking, s.sample_diverged,
                     s.beam_break_step, s.beam_break_value, s.beam_break_strain, s.beam_break_mode,
                     s.sample_broken,
                 ],

@@ -64,3 +64,14 @@ def test_analyze_rejects_a_run_file_with_a_missing_group(perc_file, tmp_path, ca
     assert cli.main(["analyze", str(broken)]) == 2
     err = capsys.readouterr().err
     assert "breaks is missing" in err and len(err.strip().splitlines()) == 1
+
+
+def test_analyze_leaves_out_diverged_realisations(perc_file, tmp_path, capsys):
+    marked = tmp_path / "marked.h5"
+    marked.write_bytes(perc_file.read_bytes())
+    with h5py.File(marked, "a") as f:
+        f["realisations/00002"].attrs["stop_reason"] = "diverged"
+    out = tmp_path / "marked_stats.h5"
+    assert cli.main(["analyze", str(marked), "-o", str(out), "--bootstrap", "5", "--no-plot"]) == 0
+    assert "left out 1 diverged realisation(s): 00002" in capsys.readouterr().err
+    assert read_stats(out)["attrs"]["samples"] == 7

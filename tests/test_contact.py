@@ -63,3 +63,46 @@ def test_no_contact_without_overlap(device):
     set_state(solver, np.zeros((solver.model.num_cells, 2)), np.zeros(solver.model.num_cells))
     solver.launch("beam_forces")
     assert np.abs(solver.beam_force.numpy()).max() < 1e-12
+
+
+def test_float32_thin_overlaps():
+    """Random small displacements of cells whose beams all broke: thin slivers of overlap.
+
+    Nearly parallel crack faces make float32 crossing points uncertain along the edge; computed
+    about the shared edge's midpoint the contact stays within 0.5 % of float64 for every contact
+    force above 1e-5 (it was off by several percent with the cell centroid as origin).
+    """
+    forces = {}
+    for precision in ("float32", "float64"):
+        solver = make_solver(6.0, precision=precision)
+        m = solver.model
+        solver.state.beam_break_step.assign(np.zeros(m.num_beams, dtype=np.int32))
+        rng = np.random.default_rng(5)
+        set_state(solver, rng.normal(scale=3e-3, size=(m.num_cells, 2)), rng.normal(scale=1e-3, size=m.num_cells))
+        solver.launch("beam_forces")
+        forces[precision] = solver.beam_force.numpy().astype(np.float64)
+    magnitude = np.linalg.norm(forces["float64"], axis=1)
+    error = np.linalg.norm(forces["float32"] - forces["float64"], axis=1)
+    touching = magnitude > 1e-5
+    assert touching.sum() > 50
+    assert np.all(error[touching] < 5e-3 * magnitude[touching])
+    assert error.max() < 1e-3 * magnitude.max()
+
+
+def test_non_neighbour_overlap_diagnostic():
+    from shrinkwarp.analysis.overlaps import non_neighbour_overlaps, polygon_overlap_area
+    from shrinkwarp.lattice import build_lattice
+
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=float)
+    assert polygon_overlap_area(square, square + [0.5, 0.25]) == pytest.approx(0.375)
+    assert polygon_overlap_area(square, square + [2, 0]) == 0
+    lat = build_lattice(5.0, seed=1)
+    u, phi = np.zeros((lat.num_cells, 2)), np.zeros(lat.num_cells)
+    assert non_neighbour_overlaps(lat, u, phi)["pairs"] == []  # a tessellation at rest
+    # push a cell onto a second neighbour (one it shares no beam with)
+    i = int(np.argmin(np.linalg.norm(lat.cell_centroid, axis=1)))
+    ring = set(lat.beam_cells[(lat.beam_cells == i).any(axis=1)].ravel())
+    far = [k for k in np.argsort(np.linalg.norm(lat.cell_centroid - lat.cell_centroid[i], axis=1)) if k not in ring][0]
+    u[i] = 0.8 * (lat.cell_centroid[far] - lat.cell_centroid[i])
+    found = non_neighbour_overlaps(lat, u, phi)
+    assert any(far in pair and i in pair for pair in found["pairs"]) and found["areas"].max() > 0.01

@@ -93,3 +93,13 @@ def test_stop_run_on_divergence(tmp_path):
     assert messages
     with pytest.raises(ValueError, match="on_divergence"):
         PARAMS.replace(on_divergence="ignore")
+
+
+def test_resume_accepts_another_device_or_chunk_length(tmp_path):
+    """A sweep job retried on another worker may get another GPU; the physics is the same."""
+    from shrinkwarp.run import load_checkpoint, save_checkpoint
+
+    path = tmp_path / "x.ckpt"
+    save_checkpoint(path, PARAMS.replace(device="cpu", chunk_steps=50), make_solver(6.0, samples=2), wall_time=1.5)
+    arrays, wall = load_checkpoint(path, PARAMS.replace(device="cuda:1", chunk_steps=100))
+    assert wall == 1.5 and "gear_u" in arrays

@@ -193,7 +193,7 @@ def fragment_history(beam_cells, cell_mass, break_order) -> FragmentHistory:
     for fa, fb in zip(ma, mb):
         ra, rb = find(fa), find(fb)
         new = mass[ra] + mass[rb]
-        sum_m2 += new * new - mass[ra] ** 2 - mass[rb] ** 2
+        sum_m2 += 2.0 * mass[ra] * mass[rb]  # (a + b)^2 - a^2 - b^2, without the cancellation
         parent[rb] = ra
         alive[rb] = False
         mass[ra] = new

@@ -24,6 +24,8 @@ class RunData:
         histories: one FragmentHistory per realisation, in file order.
         realisations: per realisation, its attributes and the arrays the pictures need
             (beam_cells, cell_area, break order and the lattice group name).
+        excluded: names of realisations left out because they diverged (their states after the
+            divergence mean nothing).
     """
 
     path: str
@@ -31,6 +33,7 @@ class RunData:
     params: dict
     histories: list[FragmentHistory]
     realisations: list[dict]
+    excluded: list[str]
 
 
 def _read(group, name, path):
@@ -52,9 +55,12 @@ def load_run(path) -> RunData:
             raise RunFileError(f"{path}: params_json is not valid JSON") from None
         if "realisations" not in f or len(f["realisations"]) == 0:
             raise RunFileError(f"{path}: the file holds no realisations")
-        histories, realisations = [], []
+        histories, realisations, excluded = [], [], []
         for name in sorted(f["realisations"]):
             g = f["realisations"][name]
+            if g.attrs.get("stop_reason") == "diverged":
+                excluded.append(name)
+                continue
             for sub in ("lattice", "breaks"):
                 if sub not in g:
                     raise RunFileError(f"{path}: {g.name}/{sub} is missing (truncated or foreign file)")
@@ -75,4 +81,7 @@ def load_run(path) -> RunData:
                     "break_order": order,
                 }
             )
-    return RunData(path=str(path), attrs=attrs, params=params, histories=histories, realisations=realisations)
+    if not histories:
+        raise RunFileError(f"{path}: every realisation diverged; nothing to analyse")
+    return RunData(path=str(path), attrs=attrs, params=params, histories=histories, realisations=realisations,
+                   excluded=excluded)

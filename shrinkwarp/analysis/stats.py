@@ -51,12 +51,15 @@ def pooled_masses(run: RunData, damage: float) -> np.ndarray:
     return np.concatenate(out)
 
 
-def mass_distribution(masses: np.ndarray, *, m_min: float, m_max: float | None, bins_per_decade: int = 5) -> dict:
+def mass_distribution(masses: np.ndarray, *, m_min: float, m_max: float | None, bins_per_decade: int = 5,
+                      fit: bool = True) -> dict:
     """Log-binned p(m) and the two fits of MODEL.md section 6 on the range [m_min, m_max]."""
     from . import distributions as dist
 
     hist = dist.log_histogram(masses, bins_per_decade=bins_per_decade)
     result = {"histogram": hist, "m_min": m_min, "m_max": np.nan if m_max is None else m_max}
+    if not fit:
+        return result
     try:
         result["comparison"] = dist.compare_fits(masses, m_min=m_min, m_max=m_max)
     except ValueError as exc:  # too few fragments in range: keep the histogram, say why
@@ -81,8 +84,9 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
 
     ``pm_damages`` defaults to 0.5 d_c, d_c and 1.5 d_c (those reached by every realisation).
     The power-law fit covers [2 cell masses, <M_max^2nd>(d)] (the paper notes the cutoff of the
-    power-law regime sits near <M_max^2nd>); the log-normal is fitted on the same range so that
-    the two can be compared by AIC.
+    power-law regime sits near <M_max^2nd>; the range also keeps the largest fragments out);
+    the log-normal is fitted on the same range so that the two can be compared by AIC.
+    Realisations that diverged are left out (``run.excluded``).
     """
     run = load_run(path)
     curves = ensemble_curves(run.histories, step=step)
@@ -97,8 +101,14 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
             continue
         masses = pooled_masses(run, d)
         second = float(np.interp(d, curves.damage, curves.m_second)) * np.mean([h.num_cells for h in run.histories])
-        m_hi = second if second > 10 else None
-        entry = mass_distribution(masses, m_min=2.0, m_max=m_hi)
+        m_min = 2.0
+        if second <= 4 * m_min:
+            # the power-law range ends at <M_max^2nd>; below a few cell masses there is no range,
+            # and an open range would take in the largest fragments of the realisations
+            entry = mass_distribution(masses, m_min=m_min, m_max=second, fit=False)
+            entry["fit_error"] = f"<M_max^2nd> = {second:.3g} cell masses leaves no fit range above {m_min:g}"
+        else:
+            entry = mass_distribution(masses, m_min=m_min, m_max=second)
         entry["damage"] = float(d)
         distributions.append(entry)
     return Analysis(
