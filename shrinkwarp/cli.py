@@ -136,15 +136,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _flag_values(args, flags) -> dict:
+    """Converted values of the given flags that were passed on the command line."""
+    values = {}
+    for flag in flags:
+        name, kind, _ = FLAGS[flag]
+        text = getattr(args, name)
+        if text is not None:
+            values[name] = _convert(flag, kind, text)
+    return values
+
+
 def _params_from_args(args) -> tuple[Params, bool]:
     values = {}
     if args.config is not None:
         values.update(load_config(args.config))
-    flags = {}
-    for flag, (name, kind, _) in FLAGS.items():
-        text = getattr(args, name)
-        if text is not None:
-            flags[name] = _convert(flag, kind, text)
+    flags = _flag_values(args, FLAGS)
     if args.no_breaking:
         flags["breaking"] = False
     values.update(flags)
@@ -208,13 +215,7 @@ def _number(text, name, kind, accepted, ok):
 def _cmd_percolate(args) -> int:
     from .percolation import run_percolation
 
-    values = {}
-    for flag in ("--radius", "--samples", "--seed", "--first-sample", "--disorder", "--d-max"):
-        name, kind, _ = FLAGS[flag]
-        text = getattr(args, name)
-        if text is not None:
-            values[name] = _convert(flag, kind, text)
-    params = Params(**values)
+    params = Params(**_flag_values(args, ("--radius", "--samples", "--seed", "--first-sample", "--disorder", "--d-max")))
     _check_output(args.output)
     path = run_percolation(params, args.output, progress=not args.quiet)
     print(f"wrote {path}: {params.samples} percolation realisations, R = {params.radius:g}, up to d = {params.d_max:g}")

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "RealisationResult", "write_run", "RunFileError", "open_run"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "RealisationResult", "write_run", "RunFileError", "open_checked", "open_run"]
 
 FORMAT = "shrinkwarp.run"
 FORMAT_VERSION = 1
@@ -111,10 +111,11 @@ def write_run(path, *, params: dict, attrs: dict, realisations: list[Realisation
     return path
 
 
-def open_run(path):
-    """Open a run file for reading after checking that it is a complete shrinkwarp run.
+def open_checked(path, fmt: str, what: str):
+    """Open an HDF5 file of format ``fmt`` for reading, after checking that it is complete.
 
-    Returns an open ``h5py.File``; raises RunFileError with a one-line reason otherwise.
+    Returns an open ``h5py.File``; raises RunFileError with a one-line reason otherwise
+    (``what`` names the kind of file in the message, e.g. "run").
     """
     import h5py
 
@@ -125,10 +126,15 @@ def open_run(path):
         f = h5py.File(path, "r")
     except OSError:
         raise RunFileError(f"{path}: not an HDF5 file (or truncated)") from None
-    if f.attrs.get("format") != FORMAT:
+    if f.attrs.get("format") != fmt:
         f.close()
-        raise RunFileError(f"{path}: not a shrinkwarp run file")
+        raise RunFileError(f"{path}: not a shrinkwarp {what} file")
     if not bool(f.attrs.get("complete", False)):
         f.close()
-        raise RunFileError(f"{path}: the run did not finish writing this file")
+        raise RunFileError(f"{path}: the {'run' if what == 'run' else 'analysis'} did not finish writing this file")
     return f
+
+
+def open_run(path):
+    """Open a run file for reading after checking that it is a complete shrinkwarp run."""
+    return open_checked(path, FORMAT, "run")

@@ -140,19 +140,24 @@ def _check_int(value, name, accepted, ok):
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(Params))
 
 
+def read_toml(path, name: str) -> dict:
+    """Parse a TOML file; an unreadable or malformed one raises ParameterError for ``name``."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise ParameterError(name, "a readable TOML file", f"{path}: {exc.strerror}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(name, "a valid UTF-8 TOML file", f"{path}: {exc}") from None
+
+
 def load_config(path: str | Path) -> dict:
     """Read a TOML file of parameters (keys as in :class:`Params`, dashes allowed for underscores).
 
     The keys may sit at top level or in a ``[run]`` table. Raises ParameterError for an
     unreadable file or unknown key.
     """
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ParameterError("config", "a readable TOML file", f"{path}: {exc.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ParameterError("config", "a valid UTF-8 TOML file", f"{path}: {exc}") from None
+    data = read_toml(path, "config")
     if "run" in data and isinstance(data["run"], dict):
         data = {**{k: v for k, v in data.items() if k != "run"}, **data["run"]}
     config = {}

@@ -32,11 +32,10 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from .params import PARAM_NAMES, Params, ParameterError
+from .params import PARAM_NAMES, Params, ParameterError, read_toml
 
 __all__ = ["Job", "load_campaign", "expand_jobs", "run_job", "run_sweep"]
 
@@ -53,13 +52,7 @@ class Job:
 
 def load_campaign(path) -> dict:
     """Read and check a campaign file; raises ParameterError naming the problem."""
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ParameterError("campaign", "a readable TOML file", f"{path}: {exc.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ParameterError("campaign", "a valid UTF-8 TOML file", f"{path}: {exc}") from None
+    data = read_toml(path, "campaign")
     unknown = set(data) - {"campaign", "base", "grid"}
     if unknown:
         raise ParameterError("campaign", "tables [campaign], [base] and [grid]", ", ".join(sorted(unknown)))

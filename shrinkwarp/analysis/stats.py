@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..io import RunFileError
+from ..io import RunFileError, open_checked
 from .ensemble import CURVES, critical_damage, ensemble_curves
 from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_run
@@ -188,20 +188,7 @@ def write_stats(analysis: Analysis, path) -> Path:
 
 def read_stats(path) -> dict:
     """Read a statistics file: {'attrs', 'curves': {name: array}, 'critical': {...}, 'distributions': [...]}."""
-    import h5py
-
-    path = Path(path)
-    if not path.is_file():
-        raise RunFileError(f"{path}: no such file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError:
-        raise RunFileError(f"{path}: not an HDF5 file (or truncated)") from None
-    with f:
-        if f.attrs.get("format") != STATS_FORMAT:
-            raise RunFileError(f"{path}: not a shrinkwarp statistics file")
-        if not bool(f.attrs.get("complete", False)):
-            raise RunFileError(f"{path}: the analysis did not finish writing this file")
+    with open_checked(path, STATS_FORMAT, "statistics") as f:
         for group in ("curves", "per_realisation", "critical", "distributions"):
             if group not in f:
                 raise RunFileError(f"{path}: /{group} is missing (written by an older shrinkwarp? rerun analyze)")
