@@ -138,17 +138,21 @@ def _shift_with_fixed_limit(data, d_c_inf):
     Returns (A, A_err, inv_nu, inv_nu_err), NaN where the fit cannot be made (fewer than three
     sizes, or a fit that does not converge, e.g. when d_c(R) - d_c(inf) changes sign).
     """
-    from scipy.optimize import curve_fit
+    import warnings
+
+    from scipy.optimize import OptimizeWarning, curve_fit
 
     nan = (np.nan,) * 4
     if len(data.sizes) < 3:
         return nan
     diff = data.d_c - d_c_inf
     sigma = data.d_c_err if np.all(data.d_c_err > 0) else None
+    guess = (diff[0] * data.sizes[0] ** 0.75, 0.75)
     try:
-        guess = (diff[0] * data.sizes[0] ** 0.75, 0.75)
-        (a, x), cov = curve_fit(lambda r, a, x: a * r ** (-x), data.sizes, diff, p0=guess, sigma=sigma,
-                                absolute_sigma=sigma is not None, maxfev=20000)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizeWarning)  # reported as NaN errors instead
+            (a, x), cov = curve_fit(lambda r, a, x: a * r ** (-x), data.sizes, diff, p0=guess, sigma=sigma,
+                                    absolute_sigma=sigma is not None, maxfev=20000)
     except (RuntimeError, ValueError):
         return nan
     err = np.sqrt(np.diag(cov)) if np.all(np.isfinite(cov)) else (np.nan, np.nan)
