@@ -4,10 +4,12 @@ Many realisations (samples) share one set of flat arrays: beam endpoint indices 
 ``cell_sample`` / ``beam_sample`` map an element to its sample's scalars (time step, substrate
 stiffness, step counters, active flag). A step is
 
-    predict -> beam_forces -> correct -> check_breaking -> advance_samples
+    predict -> reset_count -> beam_forces -> contact_forces -> correct -> check_breaking
+    -> advance_samples -> capture_snapshots
 
-Forces are deterministic: ``beam_forces`` writes one result per beam, and ``correct`` gathers the
-results of a cell's beams in the fixed order of its CSR row (no float atomics).
+Forces are deterministic: ``beam_forces`` and ``contact_forces`` write one result per beam, and
+``correct`` gathers the results of a cell's beams in the fixed order of its CSR row (no float
+atomics; the only atomics count integers).
 """
 
 import warp as wp
@@ -93,20 +95,19 @@ def make_step_kernels(scalar):
         beam_bending: wp.array(dtype=scalar),
         beam_break_step: wp.array(dtype=int),
         beam_edge_normal: wp.array(dtype=vec2),
-        beam_edge_midpoint: wp.array(dtype=vec2),
-        cell_vertex_start: wp.array(dtype=int),
         cell_radius: wp.array(dtype=scalar),
-        vertex_local: wp.array(dtype=vec2),
         sample_active: wp.array(dtype=int),
         sample_rate_dt: wp.array(dtype=scalar),
         sample_load_step: wp.array(dtype=int),
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
-        contact_modulus: scalar,
         beam_force: wp.array(dtype=vec2),
         beam_torque: wp.array(dtype=vec2),
+        contact_count: wp.array(dtype=int),
+        contact_beams: wp.array(dtype=int),
     ):
-        """Per beam: elastic force and torques if intact (MODEL.md 3), else polygon contact.
+        """Per beam: elastic force and torques if intact (MODEL.md 3); broken beams that may touch
+        are listed for ``contact_forces``.
 
         Evaluated at the predicted state and at l(t + dt). ``beam_force[b]`` is the force on
         cell j (cell i gets minus it); ``beam_torque[b]`` holds the torques on (i, j).
@@ -134,25 +135,54 @@ def make_step_kernels(scalar):
             beam_force[b] = f
             beam_torque[b] = vec2(ti, tj)
             return
-        # Broken: contact between the two former neighbours, in a frame centred on the midpoint of
-        # their former shared edge. The overlap is a thin sliver along that edge; with the origin on
-        # it, the Green's-theorem terms cross(s0, s1) stay small, and float32 rounding of the
-        # crossing points (large along nearly parallel faces) no longer multiplies a lever arm.
-        midpoint = beam_edge_midpoint[b]
-        x_i = gear_u[0, i] - midpoint
-        x_j = beam_rest_vector[b] + gear_u[0, j] - midpoint
+        beam_force[b] = vec2(zero, zero)
+        beam_torque[b] = vec2(zero, zero)
         # At rest the shared edge separates the two polygons along its normal n. Translations move
         # each polygon's extent along n by u.n, a rotation by phi moves no vertex farther than
         # |phi| r: so once the crack has opened by more than that, they cannot overlap. This O(1)
-        # test uses data already loaded and ends most broken beams.
-        normal = beam_edge_normal[b]
-        phi_i = gear_phi[0, i]
-        phi_j = gear_phi[0, j]
-        opening = wp.dot(gear_u[0, j] - gear_u[0, i], normal)
-        if opening > wp.abs(phi_i) * cell_radius[i] + wp.abs(phi_j) * cell_radius[j]:
-            beam_force[b] = vec2(zero, zero)
-            beam_torque[b] = vec2(zero, zero)
+        # test ends most broken beams; the others go to a compact list, so that the expensive
+        # polygon clipping runs in full warps of candidates instead of stalling warps of beams.
+        opening = wp.dot(du, beam_edge_normal[b])
+        if opening > wp.abs(gear_phi[0, i]) * cell_radius[i] + wp.abs(gear_phi[0, j]) * cell_radius[j]:
             return
+        slot = wp.atomic_add(contact_count, 0, 1)  # integer: the list order may vary, results do not
+        if slot < contact_beams.shape[0]:  # always true after reset_count; a guard, not a limit
+            contact_beams[slot] = b
+
+    @wp.kernel
+    def contact_forces(
+        contact_count: wp.array(dtype=int),
+        contact_beams: wp.array(dtype=int),
+        beam_cells: wp.array2d(dtype=int),
+        beam_rest_vector: wp.array(dtype=vec2),
+        beam_rest_length: wp.array(dtype=scalar),
+        beam_edge_normal: wp.array(dtype=vec2),
+        beam_edge_midpoint: wp.array(dtype=vec2),
+        cell_vertex_start: wp.array(dtype=int),
+        vertex_local: wp.array(dtype=vec2),
+        gear_u: wp.array2d(dtype=vec2),
+        gear_phi: wp.array2d(dtype=scalar),
+        contact_modulus: scalar,
+        beam_force: wp.array(dtype=vec2),
+        beam_torque: wp.array(dtype=vec2),
+    ):
+        """Contact of the listed broken beams: repulsion E_c A_ov / l0 (MODEL.md 3, "Contact").
+
+        Launched over all beams; threads past ``contact_count`` return at once. Each result goes
+        to its own beam's slot, so the outcome does not depend on the order of the list.
+        """
+        t = wp.tid()
+        if t >= wp.min(contact_count[0], contact_beams.shape[0]):
+            return
+        b = contact_beams[t]
+        i = beam_cells[b, 0]
+        j = beam_cells[b, 1]
+        # A frame centred on the midpoint of the former shared edge: the overlap is a thin sliver
+        # along it, so the Green's-theorem terms cross(s0, s1) stay small and float32 rounding of
+        # the crossing points (large along nearly parallel faces) multiplies no lever arm.
+        midpoint = beam_edge_midpoint[b]
+        x_i = gear_u[0, i] - midpoint
+        x_j = beam_rest_vector[b] + gear_u[0, j] - midpoint
         start_i = cell_vertex_start[i]
         start_j = cell_vertex_start[j]
         f, ti, tj = contact_force(
@@ -160,17 +190,21 @@ def make_step_kernels(scalar):
             start_i,
             cell_vertex_start[i + 1] - start_i,
             x_i,
-            phi_i,
+            gear_phi[0, i],
             start_j,
             cell_vertex_start[j + 1] - start_j,
             x_j,
-            phi_j,
+            gear_phi[0, j],
             beam_rest_length[b],
             contact_modulus,
-            normal,
+            beam_edge_normal[b],
         )
         beam_force[b] = f
         beam_torque[b] = vec2(ti, tj)
+
+    @wp.kernel
+    def reset_count(count: wp.array(dtype=int)):
+        count[0] = 0
 
     @wp.func
     def cell_load(
@@ -438,6 +472,8 @@ def make_step_kernels(scalar):
     return StepKernels(
         predict=predict,
         beam_forces=beam_forces,
+        contact_forces=contact_forces,
+        reset_count=reset_count,
         correct=correct,
         cell_loads=cell_loads,
         check_breaking=check_breaking,

@@ -36,7 +36,10 @@ def byte_model(model) -> dict:
         "predict": n * (i4 + 6 * (v2 + s) + 5 * (v2 + s)),
         # beam_cells, beam_sample, rest vector, l0, D_b, bending, break step; u and phi of both ends;
         # force (vec2) and torques (vec2) written
+        "reset_count": 0,
         "beam_forces": nb * (2 * i4 + i4 + v2 + 3 * s + i4 + 2 * (v2 + s) + 2 * v2),
+        # launched over all beams, but only the listed candidates do work (vertex reads unmodelled)
+        "contact_forces": 0,
         # cell_sample, mass, inertia, CSR start (2), entries; beam force + torques per entry;
         # 6 Gear values of u and phi read and written
         "correct": n * (i4 + 2 * s + 2 * i4 + 2 * 6 * (v2 + s)) + entries * (i4 + 2 * v2),
@@ -87,14 +90,13 @@ def _kernel_times(solver, steps) -> dict:
     """Mean milliseconds per step of each kernel, from eager launches with CUDA event timing."""
     import warp as wp
 
-    if not solver.model.device.is_cuda:
-        out = {}
-        for name in solver._commands:
-            wp.synchronize()
-            start = time.perf_counter()
-            for _ in range(steps):
+    if not solver.model.device.is_cuda:  # CPU launches are synchronous: time each in step order
+        out = dict.fromkeys(solver._commands, 0.0)
+        for _ in range(steps):
+            for name in solver._commands:
+                start = time.perf_counter()
                 solver.launch(name)
-            out[name] = (time.perf_counter() - start) / steps * 1e3
+                out[name] += (time.perf_counter() - start) / steps * 1e3
         return out
     wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
     for _ in range(steps):

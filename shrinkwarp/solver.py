@@ -1,9 +1,9 @@
 """Solver: launches the step kernels over a Model and its State.
 
-One step is predict -> beam_forces -> correct -> check_breaking -> advance_samples ->
-capture_snapshots (see ``shrinkwarp.kernels.step``). Launch commands are recorded once; on
-CUDA a chunk of ``chunk_steps`` steps is captured as one graph and replayed, and the host looks at
-the per-sample counters only between chunks.
+One step is predict -> reset_count -> beam_forces -> contact_forces -> correct ->
+check_breaking -> advance_samples -> capture_snapshots (see ``shrinkwarp.kernels.step``).
+Launch commands are recorded once; on CUDA a chunk of ``chunk_steps`` steps is captured as one
+graph and replayed, and the host looks at the per-sample counters only between chunks.
 """
 
 from __future__ import annotations
@@ -36,6 +36,9 @@ class Solver:
         device = model.device
         self.beam_force = wp.zeros(model.num_beams, dtype=model.vec2, device=device)
         self.beam_torque = wp.zeros(model.num_beams, dtype=model.vec2, device=device)
+        # broken beams whose cells may touch, compacted each step for the contact kernel
+        self.contact_count = wp.zeros(1, dtype=wp.int32, device=device)
+        self.contact_beams = wp.zeros(max(model.num_beams, 1), dtype=wp.int32, device=device)
         self._damping = scalar(p.damping)
         self._commands = self._record_commands(
             contact_modulus=scalar(p.contact_modulus),
@@ -54,16 +57,24 @@ class Solver:
         )
         return {
             "predict": launch(k.predict, m.num_cells, [m.cell_sample, s.sample_active, s.gear_u, s.gear_phi]),
+            "reset_count": launch(k.reset_count, 1, [self.contact_count]),
             "beam_forces": launch(
                 k.beam_forces,
                 m.num_beams,
                 [
                     m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
-                    m.beam_stiffness, m.beam_bending, s.beam_break_step, m.beam_edge_normal, m.beam_edge_midpoint,
-                    m.cell_vertex_start,
-                    m.cell_radius, m.vertex_local, s.sample_active, m.sample_rate_dt,
-                    s.sample_load_step, s.gear_u, s.gear_phi, contact_modulus,
-                    self.beam_force, self.beam_torque,
+                    m.beam_stiffness, m.beam_bending, s.beam_break_step, m.beam_edge_normal, m.cell_radius,
+                    s.sample_active, m.sample_rate_dt, s.sample_load_step, s.gear_u, s.gear_phi,
+                    self.beam_force, self.beam_torque, self.contact_count, self.contact_beams,
+                ],
+            ),
+            "contact_forces": launch(
+                k.contact_forces,
+                m.num_beams,
+                [
+                    self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector,
+                    m.beam_rest_length, m.beam_edge_normal, m.beam_edge_midpoint, m.cell_vertex_start,
+                    m.vertex_local, s.gear_u, s.gear_phi, contact_modulus, self.beam_force, self.beam_torque,
                 ],
             ),
             "correct": launch(
@@ -115,8 +126,9 @@ class Solver:
                 command.launch()
 
     def launch(self, name: str):
-        """Launch one kernel of the step by name (``predict``, ``beam_forces``, ``correct``,
-        ``check_breaking``, ``advance_samples``, ``capture_snapshots``); for tests and diagnostics."""
+        """Launch one kernel of the step by name (``predict``, ``reset_count``, ``beam_forces``,
+        ``contact_forces``, ``correct``, ``check_breaking``, ``advance_samples``,
+        ``capture_snapshots``); for tests and diagnostics."""
         if self._commands[name] is not None:
             self._commands[name].launch()
 
@@ -210,13 +222,18 @@ class Solver:
 
     # -- diagnostics ------------------------------------------------------------------------
 
+    def beam_loads(self):
+        """Per-beam results (``beam_force``, ``beam_torque``) at the current state, contacts included."""
+        for name in ("reset_count", "beam_forces", "contact_forces"):
+            self.launch(name)
+
     def cell_loads(self):
         """Force (N, 2) and torque (N,) on every cell at the current state, as ``correct`` sees them.
 
         The state is taken as the predicted one; beams use l at load step ``sample_load_step + 1``.
         """
         m, s, k = self.model, self.state, self.kernels
-        self.launch("beam_forces")
+        self.beam_loads()
         force = wp.zeros(m.num_cells, dtype=m.vec2, device=m.device)
         torque = wp.zeros(m.num_cells, dtype=m.scalar, device=m.device)
         wp.launch(

@@ -20,7 +20,7 @@ def _contact_setup(device, precision, push):
     u[j] = -push * r0[b] / l0[b] + np.array([0.013, -0.007]) * push / 0.05
     phi[j] = 0.02 * push / 0.05
     set_state(solver, u, phi)
-    solver.launch("beam_forces")
+    solver.beam_loads()
     return solver, b, i, j, u, phi, centroid, l0
 
 
@@ -61,7 +61,7 @@ def test_no_contact_without_overlap(device):
     assert np.all(solver.beam_torque.numpy()[b] == 0)
     # cells at rest only touch along their shared edges: no force anywhere
     set_state(solver, np.zeros((solver.model.num_cells, 2)), np.zeros(solver.model.num_cells))
-    solver.launch("beam_forces")
+    solver.beam_loads()
     assert np.abs(solver.beam_force.numpy()).max() < 1e-12
 
 
@@ -79,7 +79,7 @@ def test_float32_thin_overlaps():
         solver.state.beam_break_step.assign(np.zeros(m.num_beams, dtype=np.int32))
         rng = np.random.default_rng(5)
         set_state(solver, rng.normal(scale=3e-3, size=(m.num_cells, 2)), rng.normal(scale=1e-3, size=m.num_cells))
-        solver.launch("beam_forces")
+        solver.beam_loads()
         forces[precision] = solver.beam_force.numpy().astype(np.float64)
     magnitude = np.linalg.norm(forces["float64"], axis=1)
     error = np.linalg.norm(forces["float32"] - forces["float64"], axis=1)
