@@ -343,6 +343,7 @@ def make_step_kernels(scalar):
         compression_breaks: int,
         enabled: int,
         sample_diverged: wp.array(dtype=int),
+        sample_last_break: wp.array(dtype=int),
         beam_break_step: wp.array(dtype=int),
         beam_break_value: wp.array(dtype=scalar),
         beam_break_strain: wp.array(dtype=scalar),
@@ -383,6 +384,7 @@ def make_step_kernels(scalar):
             else:
                 beam_break_mode[b] = BREAK_BEND
             wp.atomic_add(sample_broken, k, 1)
+            wp.atomic_max(sample_last_break, k, sample_step[k] + 1)
 
     @wp.kernel
     def advance_samples(
@@ -395,19 +397,25 @@ def make_step_kernels(scalar):
         sample_snapshot_damage: wp.array2d(dtype=int),
         sample_snapshot_step: wp.array2d(dtype=int),
         sample_diverged: wp.array(dtype=int),
+        sample_last_break: wp.array(dtype=int),
+        hold_steps: int,
     ):
         """Per sample: count the step, mark snapshots whose damage was reached, stop at d_max / eps_max
         or on divergence.
 
         A snapshot s is due when the broken count first reaches ``sample_snapshot_damage[k, s]``
-        (a beam count); the step is recorded and ``capture_snapshots`` copies the state.
+        (a beam count); the step is recorded and ``capture_snapshots`` copies the state. With
+        ``hold_steps > 0`` the shrinkage is held (no loading step) while a beam broke within the
+        last ``hold_steps`` steps, so that an avalanche runs at fixed l (MODEL.md 5).
         """
         k = wp.tid()
         if sample_active[k] == 0:
             return
         step = sample_step[k] + 1
         sample_step[k] = step
-        sample_load_step[k] = sample_load_step[k] + 1
+        last = sample_last_break[k]
+        if hold_steps == 0 or last < 0 or step - last >= hold_steps:
+            sample_load_step[k] = sample_load_step[k] + 1
         broken = sample_broken[k]
         for s in range(sample_snapshot_damage.shape[1]):
             if sample_snapshot_step[k, s] < 0 and broken >= sample_snapshot_damage[k, s]:

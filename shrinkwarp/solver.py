@@ -94,7 +94,7 @@ class Solver:
                     m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
                     s.sample_active, m.sample_rate_dt, s.sample_step, s.sample_load_step,
                     s.gear_u, s.gear_phi, eps_th, theta_th, compression_breaks, breaking, s.sample_diverged,
-                    s.beam_break_step, s.beam_break_value, s.beam_break_strain, s.beam_break_mode,
+                    s.sample_last_break, s.beam_break_step, s.beam_break_value, s.beam_break_strain, s.beam_break_mode,
                     s.sample_broken,
                 ],
             ),
@@ -104,7 +104,7 @@ class Solver:
                 [
                     m.sample_max_broken, m.sample_max_load_step, s.sample_broken, s.sample_active,
                     s.sample_step, s.sample_load_step, m.sample_snapshot_damage, s.sample_snapshot_step,
-                    s.sample_diverged,
+                    s.sample_diverged, s.sample_last_break, int(m.params.hold_steps),
                 ],
             ),
             "capture_snapshots": launch(

@@ -25,6 +25,7 @@ class State:
         sample_active: (K,) int32, 1 while the realisation runs, 0 once it reached d_max or eps_max
             or diverged.
         sample_diverged: (K,) int32, step at which the state became non-finite or absurd, -1 if never.
+        sample_last_break: (K,) int32, last step in which a beam broke, -1 before the first break.
         sample_snapshot_step: (K, S) int32, step at which snapshot s was taken, -1 before.
         snapshot_u: (S, N) vec2 displacements at the snapshots; snapshot_phi: (S, N) rotations.
     """
@@ -44,6 +45,7 @@ class State:
         self.sample_broken = wp.zeros(k, dtype=wp.int32, device=device)
         self.sample_active = wp.ones(k, dtype=wp.int32, device=device)
         self.sample_diverged = wp.full(k, -1, dtype=wp.int32, device=device)
+        self.sample_last_break = wp.full(k, -1, dtype=wp.int32, device=device)
         self.sample_snapshot_step = wp.full((k, max(s, 1)), -1, dtype=wp.int32, device=device)
         self.snapshot_u = wp.zeros((max(s, 1), n), dtype=vec2, device=device)
         self.snapshot_phi = wp.zeros((max(s, 1), n), dtype=scalar, device=device)

@@ -108,3 +108,22 @@ def test_crash_during_write_leaves_no_finished_looking_file(tmp_path, monkeypatc
     with pytest.raises(RuntimeError):
         run_ensemble(Params(samples=1, **FAST), out, progress=False)
     assert not out.exists() and not (tmp_path / "crash.h5.tmp").exists()
+
+
+def test_hold_protocol_pauses_loading_during_avalanches(tmp_path):
+    """hold_steps = n: no loading step while a beam broke within the last n steps (MODEL.md 5)."""
+    from helpers import make_solver
+
+    held = make_solver(5.0, rate=1e-3, d_max=0.3, hold_steps=50)
+    steady = make_solver(5.0, rate=1e-3, d_max=0.3)
+    for solver in (held, steady):
+        solver.run(progress=False)
+    ch, cs = held.counters(), steady.counters()
+    assert ch["broken"][0] >= 0.3 * held.model.samples[0].num_beams
+    assert cs["load_step"][0] == cs["step"][0]  # constant rate: every step loads
+    assert ch["load_step"][0] < ch["step"][0] - 50  # held at least once, for 50 steps
+    # strain at each break comes from the loading steps, so it never decreases
+    strain = held.state.beam_break_strain.numpy()
+    step = held.state.beam_break_step.numpy()
+    order = np.argsort(step[step >= 0], kind="stable")
+    assert np.all(np.diff(strain[step >= 0][order]) >= 0)
