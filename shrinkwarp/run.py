@@ -30,12 +30,19 @@ def _prepare(radius, delta, seed, adhesion):
     return lattice, omega_max_bound(lattice, adhesion * lattice.mean_beam_stiffness)
 
 
+def can_spawn_processes() -> bool:
+    """False inside a daemonic process (a dask worker, for one), which may not start children."""
+    import multiprocessing
+
+    return not multiprocessing.current_process().daemon
+
+
 def build_lattices(params: Params, *, workers: int | None = None, with_omega: bool = True):
     """Lattices, lattice seeds and omega_max of realisations first_sample .. first_sample + samples - 1.
 
     Building a lattice and bounding its fastest mode take about a second each at R = 120, so
-    large ensembles use a process pool (``workers`` processes, default: all cores); the results
-    do not depend on it. ``with_omega=False`` skips the bound (percolation needs no time step).
+    large ensembles use a process pool (``workers`` processes, default: all cores; not inside a
+    daemonic process such as a dask worker); the results do not depend on it. ``with_omega=False`` skips the bound (percolation needs no time step).
     """
     import os
 
@@ -44,7 +51,7 @@ def build_lattices(params: Params, *, workers: int | None = None, with_omega: bo
     workers = min(os.cpu_count() or 1, len(seeds)) if workers is None else workers
     per_sample = 1.8 if with_omega else 1.1  # seconds at R = 120 on one core, measured
     serial_seconds = per_sample * (params.radius / 120.0) ** 2 * len(seeds)
-    if workers > 1 and serial_seconds > 8.0:
+    if workers > 1 and serial_seconds > 8.0 and can_spawn_processes():
         from concurrent.futures import ProcessPoolExecutor
         import multiprocessing
 

@@ -101,3 +101,24 @@ def test_sweep_survives_a_killed_worker_and_reruns_do_nothing(campaign):
         reference.unlink()
     again = run_sweep(jobs, progress=False)
     assert [r["status"] for r in again] == ["skipped"] * 4
+
+
+def _report_spawn(queue):
+    from shrinkwarp.run import can_spawn_processes
+
+    queue.put(can_spawn_processes())
+
+
+def test_no_process_pool_inside_daemonic_workers():
+    """Dask workers are daemonic and may not start children: lattices are then built serially."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    queue = ctx.Queue()
+    worker = ctx.Process(target=_report_spawn, args=(queue,), daemon=True)
+    worker.start()
+    worker.join(60)
+    assert queue.get(timeout=10) is False
+    from shrinkwarp.run import can_spawn_processes
+
+    assert can_spawn_processes()
