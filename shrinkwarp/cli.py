@@ -31,6 +31,7 @@ FLAGS = {
     "--disorder": ("delta", float, "Voronoi disorder delta in (0, 1]"),
     "--rate": ("rate", float, "shrinking rate s"),
     "--hold-steps": ("hold_steps", int, "hold the shrinkage while a beam broke in the last N steps (0: constant rate)"),
+    "--preload": ("preload", float, "start at this fraction of the first-break strain, in static equilibrium (0: off)"),
     "--dt": ("dt", float, "time step (default: c_dt / omega_max per realisation)"),
     "--c-dt": ("c_dt", float, "safety factor of the automatic time step"),
     "--damping": ("damping", float, "damping gamma"),

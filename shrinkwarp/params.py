@@ -45,6 +45,8 @@ class Params:
         hold_steps: Loading protocol. 0: constant rate, l(t) = l0 (1 - s t) (the paper's). n > 0:
             the shrinkage is held while a beam broke within the last n steps, so avalanches run
             at fixed l (MODEL.md 5; to be validated against slow constant-rate loading).
+        preload: 0, or start each realisation from the static elastic equilibrium at this
+            fraction (0 < f < 1) of its first-break strain (MODEL.md 5; to be validated).
         dt: Time step; ``None`` chooses dt = c_dt / omega_max per realisation.
         c_dt: Safety factor of the automatic time step (Gear-6 is unstable beyond omega dt ~ 0.49).
         damping: gamma in f = -gamma m v, tau = -gamma J omega.
@@ -71,6 +73,7 @@ class Params:
     theta_th: float = 0.05
     rate: float = 1e-5
     hold_steps: int = 0
+    preload: float = 0.0
     dt: float | None = None
     c_dt: float = 0.1
     damping: float = 0.1
@@ -102,6 +105,7 @@ class Params:
         _check_real(self.theta_th, "theta_th", "a number > 0", lambda v: v > 0)
         _check_real(self.rate, "rate", "a number > 0", lambda v: v > 0)
         _check_int(self.hold_steps, "hold_steps", "an integer >= 0", lambda v: v >= 0)
+        _check_real(self.preload, "preload", "0 (off) or a fraction in (0, 1)", lambda v: 0 <= v < 1)
         if self.dt is not None:
             _check_real(self.dt, "dt", "a number > 0 (or omitted for automatic)", lambda v: v > 0)
         _check_real(self.c_dt, "c_dt", "in (0, 0.49)", lambda v: 0 < v < 0.49)

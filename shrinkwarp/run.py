@@ -205,6 +205,19 @@ def load_checkpoint(path, params: Params) -> tuple[dict, float]:
         return {name: f[name][()] for name in f}, float(f.attrs["wall_time"])
 
 
+def apply_preload(solver):
+    """Start every realisation at ``params.preload`` of its first-break strain (shrinkwarp.preload)."""
+    from .preload import preload_state
+
+    pre = preload_state(solver.model, solver.model.params.preload)
+    solver.state.gear_u.assign(pre["gear_u"])
+    solver.state.gear_phi.assign(pre["gear_phi"])
+    steps = pre["load_step"].astype(np.int32)
+    solver.state.sample_load_step.assign(steps)
+    solver.state.sample_step.assign(steps)  # as if loaded at the constant rate from t = 0
+    return pre
+
+
 def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_every: int = 0,
                  resume: bool = False, log=print) -> RunSummary:
     """Simulate ``params.samples`` realisations batched on ``params.device`` and write ``output``.
@@ -233,6 +246,8 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
             raise RunFileError(f"{ckpt}: no checkpoint to resume from")
         arrays, earlier = load_checkpoint(ckpt, params)
         solver.load_state(arrays)
+    elif params.preload > 0:
+        apply_preload(solver)
     reported = set(np.flatnonzero(solver.counters()["diverged"] >= 0))
     chunks = 0
 
