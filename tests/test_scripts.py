@@ -31,3 +31,23 @@ def test_bench_reference_script(capsys, monkeypatch):
     text = _run(SCRIPTS / "bench_reference.py", ["--radius", "4", "--repeats", "1", "--broken", "0.2"], capsys, monkeypatch)
     result = json.loads(text)
     assert result["cells"] > 20 and result["cell_steps_per_second"] > 0
+
+
+def test_compare_stats_same_and_different(tmp_path):
+    from shrinkwarp import cli
+    from shrinkwarp.analysis.compare import compare_stats
+
+    stats = {}
+    for name, radius in (("a", 10), ("b", 10), ("c", 20)):
+        run = tmp_path / f"{name}.h5"
+        seed = "1" if name != "b" else "2"
+        assert cli.main(["percolate", "--radius", str(radius), "--samples", "20", "--seed", seed, "--quiet",
+                         "-o", str(run)]) == 0
+        stats[name] = tmp_path / f"{name}_stats.h5"
+        assert cli.main(["analyze", str(run), "-o", str(stats[name]), "--step", "0.005", "--bootstrap", "20",
+                         "--no-plot"]) == 0
+    same = compare_stats(stats["a"], stats["b"])  # same system, other realisations
+    other = compare_stats(stats["a"], stats["c"])  # other size: M_av differs far beyond the errors
+    assert same["m_av"]["within_2"] > 0.8
+    assert other["m_av"]["max_z"] > 3 * same["m_av"]["max_z"]
+    assert compare_stats(stats["a"], stats["a"])["d_c"]["difference"] == 0
