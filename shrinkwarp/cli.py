@@ -9,6 +9,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .params import Params, ParameterError, load_config
 
 __all__ = ["main", "DEMO"]
@@ -122,6 +124,11 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", default=None, help="address of an existing dask scheduler (e.g. tcp://host:8786)")
     sw.add_argument("--workers", default=None, help="CPU workers of the local cluster (default 2)")
     sw.add_argument("--dry-run", action="store_true", help="list the jobs and what is left to do, run nothing")
+    sw.add_argument("--throughput", default=None,
+                    help="cell-steps per second of one worker, or a `shrinkwarp bench` JSON file, for the dry run's "
+                         "time estimate (the mean of its two phases is used)")
+    sw.add_argument("--strain-estimate", default="0.03",
+                    help="shrinkage at which a realisation stops, for the dry run's estimate (default 0.03)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
 
     col = sub.add_parser(
@@ -284,12 +291,25 @@ def _cmd_sweep(args) -> int:
     workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1", lambda v: v >= 1)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
     if args.dry_run:
+        from .sweep import estimate_cell_steps
+
+        rate = _throughput(args.throughput)
+        strain = _number(args.strain_estimate, "strain_estimate", float, "a number in (0, 1)", lambda v: 0 < v < 1)
+        total = 0.0
         for job in jobs:
             p = job.params
-            state = "done" if is_complete(job.path) else "to run"
+            done = is_complete(job.path)
+            cost = estimate_cell_steps(job, strain=strain)
+            total += 0.0 if done else cost
+            eta = f", ~{cost / rate:.0f} s" if rate else ""
             print(f"{job.name}: R = {p.radius:g}, adhesion = {p.adhesion:g}, realisations "
-                  f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device} -> {job.path} [{state}]")
-        print(f"{len(jobs)} jobs, {sum(not is_complete(j.path) for j in jobs)} to run")
+                  f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device}, ~{cost:.2g} cell-steps{eta} "
+                  f"-> {job.path} [{'done' if done else 'to run'}]")
+        left = sum(not is_complete(j.path) for j in jobs)
+        summary = f"{len(jobs)} jobs, {left} to run, ~{total:.3g} cell-steps"
+        if rate:
+            summary += f", ~{total / rate / 3600:.2f} h of one worker at {rate:.3g} cell-steps/s"
+        print(summary)
         return 0
     records = run_sweep(jobs, scheduler=args.scheduler, workers=workers, progress=not args.quiet)
     counts = {}
@@ -299,6 +319,22 @@ def _cmd_sweep(args) -> int:
             print(f"shrinkwarp: job {r['job']} failed: {r['error']}", file=sys.stderr)
     print(f"{len(jobs)} jobs: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
     return 1 if counts.get("failed") else 0
+
+
+def _throughput(text):
+    """A number, or the mean of the two phases of a `shrinkwarp bench` JSON file; None if not given."""
+    if text is None:
+        return None
+    path = Path(text)
+    if path.is_file():
+        import json
+
+        try:
+            phases = json.loads(path.read_text())["phases"].values()
+            return float(np.mean([ph["cell_steps_per_second"] for ph in phases]))
+        except (ValueError, KeyError, TypeError):
+            raise ParameterError("throughput", "a number or a `shrinkwarp bench` JSON file", text) from None
+    return _number(text, "throughput", float, "a number > 0 or a `shrinkwarp bench` JSON file", lambda v: v > 0)
 
 
 def _check_output(path: Path):

@@ -101,6 +101,26 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
     return jobs
 
 
+def estimate_cell_steps(job: Job, *, strain: float = 0.03, _omega_cache={}) -> float:
+    """Rough cost of a job in cell-steps: N ~ pi R^2 cells per realisation times the steps to reach
+    ``strain`` (the shrinkage at which d_max is typically reached: about 0.03 at d = 0.4 with
+    the default thresholds) at dt = c_dt / omega_max of one lattice of that (R, delta, adhesion)."""
+    from .lattice import build_lattice
+    from .timestep import omega_max_bound
+
+    p = job.params
+    if p.dt is not None:
+        dt = p.dt
+    else:
+        key = (p.radius, p.delta, p.adhesion)
+        if key not in _omega_cache:
+            lat = build_lattice(p.radius, delta=p.delta, seed=0)
+            _omega_cache[key] = omega_max_bound(lat, p.adhesion * lat.mean_beam_stiffness)
+        dt = p.c_dt / _omega_cache[key]
+    steps = min(strain, p.eps_max) / (p.rate * dt)
+    return math.pi * p.radius**2 * p.samples * steps
+
+
 def is_complete(path: Path) -> bool:
     """Whether a run file exists and says it is complete."""
     from .io import RunFileError, open_run

@@ -122,3 +122,23 @@ def test_no_process_pool_inside_daemonic_workers():
     from shrinkwarp.run import can_spawn_processes
 
     assert can_spawn_processes()
+
+
+def test_dry_run_estimates_time(campaign, capsys):
+    from shrinkwarp import cli
+
+    assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "1e6"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 5 and out[-1].startswith("4 jobs, 4 to run") and "h of one worker" in out[-1]
+    assert all("cell-steps" in line and "[to run]" in line for line in out[:4])
+    assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "fast"]) == 2
+
+
+def test_paper_campaign_expands():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
+    jobs = expand_jobs(load_campaign(path), root=path.parent)
+    assert len(jobs) == 4 * 8 * 4
+    assert {j.params.radius for j in jobs} == {30, 60, 90, 120}
+    assert sum(j.params.samples for j in jobs if j.params.radius == 60 and j.params.adhesion == 0.08) == 100
