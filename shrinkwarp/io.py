@@ -26,6 +26,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,41 +74,54 @@ def _attr_value(value):
     return value
 
 
-def write_run(path, *, params: dict, attrs: dict, realisations: list[RealisationResult]) -> Path:
-    """Write a run file atomically (temporary name, then rename)."""
+@contextmanager
+def atomic_h5(path, fmt: str, version: int):
+    """An HDF5 file written under ``PATH.tmp`` and renamed to ``path`` only when complete.
+
+    The file gets ``format``, ``format_version`` and ``created`` attributes and ``complete``,
+    which is False until the block has finished. An error removes the temporary file; a killed
+    process leaves at most the temporary file, never one under the final name.
+    """
     import h5py
 
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     try:
         with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = FORMAT_VERSION
+            f.attrs["format"] = fmt
+            f.attrs["format_version"] = version
             f.attrs["complete"] = False
             f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            f.attrs["params_json"] = json.dumps(params, sort_keys=True)
-            for key, value in params.items():
-                f.attrs[key] = _attr_value(value)
-            for key, value in attrs.items():
-                f.attrs[key] = _attr_value(value)
-            group = f.create_group("realisations")
-            for result in realisations:
-                g = group.create_group(f"{result.attrs['index']:05d}")
-                for key, value in result.attrs.items():
-                    g.attrs[key] = value
-                lat = g.create_group("lattice")
-                for name in LATTICE_FIELDS:
-                    lat.create_dataset(name, data=np.asarray(getattr(result.lattice, name)), compression="gzip")
-                for sub, data in (("breaks", result.breaks), ("snapshots", result.snapshots), ("final", result.final)):
-                    h = g.create_group(sub)
-                    for name, values in data.items():
-                        values = np.asarray(values)
-                        h.create_dataset(name, data=values, compression="gzip" if values.size > 64 else None)
+            yield f
             f.attrs["complete"] = True
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_run(path, *, params: dict, attrs: dict, realisations: list[RealisationResult]) -> Path:
+    """Write a run file atomically (temporary name, then rename)."""
+    path = Path(path)
+    with atomic_h5(path, FORMAT, FORMAT_VERSION) as f:
+        f.attrs["params_json"] = json.dumps(params, sort_keys=True)
+        for key, value in params.items():
+            f.attrs[key] = _attr_value(value)
+        for key, value in attrs.items():
+            f.attrs[key] = _attr_value(value)
+        group = f.create_group("realisations")
+        for result in realisations:
+            g = group.create_group(f"{result.attrs['index']:05d}")
+            for key, value in result.attrs.items():
+                g.attrs[key] = value
+            lat = g.create_group("lattice")
+            for name in LATTICE_FIELDS:
+                lat.create_dataset(name, data=np.asarray(getattr(result.lattice, name)), compression="gzip")
+            for sub, data in (("breaks", result.breaks), ("snapshots", result.snapshots), ("final", result.final)):
+                h = g.create_group(sub)
+                for name, values in data.items():
+                    values = np.asarray(values)
+                    h.create_dataset(name, data=values, compression="gzip" if values.size > 64 else None)
     return path
 
 

@@ -162,21 +162,15 @@ def save_checkpoint(path, params: Params, solver, *, wall_time: float):
     A crash while writing leaves the previous checkpoint as it was.
     """
     import json
-    import os
 
-    import h5py
+    from .io import atomic_h5
 
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with h5py.File(tmp, "w") as f:
-        f.attrs["format"] = "shrinkwarp.checkpoint"
-        f.attrs["format_version"] = 1
+    with atomic_h5(Path(path), "shrinkwarp.checkpoint", 1) as f:
         f.attrs["shrinkwarp_version"] = __version__
         f.attrs["params_json"] = json.dumps(params.to_dict(), sort_keys=True)
         f.attrs["wall_time"] = wall_time
         for name, values in solver.state_arrays().items():
             f.create_dataset(name, data=values)
-    os.replace(tmp, path)
 
 
 def load_checkpoint(path, params: Params) -> tuple[dict, float]:

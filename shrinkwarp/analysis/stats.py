@@ -17,7 +17,6 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import os
 from dataclasses import asdict, dataclass, is_dataclass
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..io import RunFileError, open_checked
+from ..io import RunFileError, atomic_h5, open_checked
 from .ensemble import CURVES, critical_damage, ensemble_curves
 from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_run
@@ -130,59 +129,46 @@ def _flatten(prefix, obj, attrs):
 
 def write_stats(analysis: Analysis, path) -> Path:
     """Write the statistics file atomically."""
-    import h5py
-
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
     run = analysis.run
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = STATS_FORMAT
-            f.attrs["format_version"] = STATS_VERSION
-            f.attrs["complete"] = False
-            f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            f.attrs["source"] = os.path.abspath(run.path)
-            f.attrs["source_mode"] = run.attrs.get("mode", "simulation")
-            f.attrs["params_json"] = json.dumps(run.params, sort_keys=True)
-            for key in ("radius", "adhesion", "delta"):
-                f.attrs[key] = run.params.get(key, np.nan)
-            f.attrs["samples"] = len(run.histories)
-            f.attrs["step"] = analysis.step
-            f.attrs["shrinkwarp_version"] = __version__
-            g = f.create_group("curves")
-            g["damage"] = analysis.curves.damage
-            for name in CURVES:
-                g[name] = getattr(analysis.curves, name)
-                g[name + "_err"] = analysis.curves.errors[name]
-            per = f.create_group("per_realisation")
-            for name in ("m_max", "m_av"):
-                per.create_dataset(name, data=analysis.curves.per_realisation[name], compression="gzip")
-            c = f.create_group("critical")
-            crit = analysis.critical
-            for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot"):
-                c.attrs[key] = getattr(crit, key)
-            c["boot_d_c"] = crit.boot_d_c
-            dists = f.create_group("distributions")
-            for k, entry in enumerate(analysis.distributions):
-                h = dists.create_group(f"{k:02d}")
-                h.attrs["damage"] = entry["damage"]
-                h.attrs["fit_m_min"] = entry["m_min"]
-                h.attrs["fit_m_max"] = entry["m_max"]
-                hist = entry["histogram"]
-                for name in ("edges", "centres", "density", "density_err", "counts"):
-                    h[name] = getattr(hist, name)
-                if "comparison" in entry:
-                    attrs = {}
-                    _flatten("", entry["comparison"], attrs)
-                    for key, value in attrs.items():
-                        h.attrs[key] = value
-                else:
-                    h.attrs["fit_error"] = entry["fit_error"]
-            f.attrs["complete"] = True
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_h5(path, STATS_FORMAT, STATS_VERSION) as f:
+        f.attrs["source"] = os.path.abspath(run.path)
+        f.attrs["source_mode"] = run.attrs.get("mode", "simulation")
+        f.attrs["params_json"] = json.dumps(run.params, sort_keys=True)
+        for key in ("radius", "adhesion", "delta"):
+            f.attrs[key] = run.params.get(key, np.nan)
+        f.attrs["samples"] = len(run.histories)
+        f.attrs["step"] = analysis.step
+        f.attrs["shrinkwarp_version"] = __version__
+        g = f.create_group("curves")
+        g["damage"] = analysis.curves.damage
+        for name in CURVES:
+            g[name] = getattr(analysis.curves, name)
+            g[name + "_err"] = analysis.curves.errors[name]
+        per = f.create_group("per_realisation")
+        for name in ("m_max", "m_av"):
+            per.create_dataset(name, data=analysis.curves.per_realisation[name], compression="gzip")
+        c = f.create_group("critical")
+        crit = analysis.critical
+        for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot"):
+            c.attrs[key] = getattr(crit, key)
+        c["boot_d_c"] = crit.boot_d_c
+        dists = f.create_group("distributions")
+        for k, entry in enumerate(analysis.distributions):
+            h = dists.create_group(f"{k:02d}")
+            h.attrs["damage"] = entry["damage"]
+            h.attrs["fit_m_min"] = entry["m_min"]
+            h.attrs["fit_m_max"] = entry["m_max"]
+            hist = entry["histogram"]
+            for name in ("edges", "centres", "density", "density_err", "counts"):
+                h[name] = getattr(hist, name)
+            if "comparison" in entry:
+                attrs = {}
+                _flatten("", entry["comparison"], attrs)
+                for key, value in attrs.items():
+                    h.attrs[key] = value
+            else:
+                h.attrs["fit_error"] = entry["fit_error"]
     return path
 
 
