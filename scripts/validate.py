@@ -1,0 +1,200 @@
+"""Validation studies of issue 6: time step, loading rate, damping, loading protocol, d_c(adhesion),
+and the dependence of d_c on the breaking thresholds and the disorder.
+
+Each study is a list of cases, each case a set of parameters that differ from the package defaults,
+compared with a reference case of the same realisations (same seed, lattices and adhesion). A case
+is run, analysed on a damage grid of 0.002, and its statistics file written to OUT; the raw run
+file goes to WORK and is deleted once analysed. A case whose statistics file exists in OUT is not
+run again, so a study interrupted by a lost machine resumes where it stopped. Every case appends one
+line to OUT/summary.jsonl (parameters, device, steps to the stop, throughput, d_c); ``--report``
+writes OUT/report.md: each case against its reference (``shrinkwarp.analysis.compare``).
+
+    python scripts/validate.py rate dt damping protocol --radius 60 --samples 40 --device cuda:0 \\
+        --out docs/results/validation --budget 540
+    python scripts/validate.py --report --out docs/results/validation
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+REFERENCE_RATE = 1e-5  # the slowest constant rate: the reference of the rate and protocol studies
+# Weak adhesion needs about 4x the shrinkage of D_s/<D_b> = 0.08 to reach d = 0.4 (R = 15: strain
+# 0.11 against 0.03) while its d_c is small; its cases stop at d = 0.3 to halve their cost.
+WEAK_ADHESION, WEAK_D_MAX = 2e-3, 0.3
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    overrides: dict = field(default_factory=dict)
+    reference: str | None = None  # name of the case to compare with
+
+
+def _adh(a: float) -> str:
+    return f"{a:g}".replace(".", "p").replace("-", "m")
+
+
+def studies(adhesions=(1e-3, 0.08, 5.0)) -> dict[str, list[Case]]:
+    """Every study's cases; names encode the parameters so that studies share reference runs."""
+    out: dict[str, list[Case]] = {}
+
+    def base(a, **more):
+        return {"adhesion": a, **({"d_max": WEAK_D_MAX} if a <= WEAK_ADHESION else {}), **more}
+
+    def ref(a):
+        return Case(f"a{_adh(a)}_rate1e-05", base(a, rate=REFERENCE_RATE))
+
+    out["rate"] = []
+    for a in adhesions:
+        out["rate"].append(ref(a))
+        for s in (2e-5, 4e-5, 8e-5):
+            out["rate"].append(Case(f"a{_adh(a)}_rate{s:.0e}", base(a, rate=s), ref(a).name))
+    middle = ref(0.08)
+    out["dt"] = [middle, Case("a0p08_rate1e-05_cdt0p05", base(0.08, rate=REFERENCE_RATE, c_dt=0.05), middle.name)]
+    out["damping"] = [middle] + [
+        Case(f"a0p08_rate1e-05_damp{_adh(g)}", base(0.08, rate=REFERENCE_RATE, damping=g), middle.name)
+        for g in (0.05, 0.2)
+    ]
+    out["protocol"] = [middle]
+    for a in adhesions:
+        r = ref(a)
+        if r not in out["protocol"]:
+            out["protocol"].append(r)
+        for s in (4e-5, 1e-4):
+            out["protocol"].append(
+                Case(f"a{_adh(a)}_rate{s:.0e}_hold1000", base(a, rate=s, hold_steps=1000), r.name))
+        out["protocol"].append(
+            Case(f"a{_adh(a)}_rate1e-04_hold1000_preload0p9",
+                 base(a, rate=1e-4, hold_steps=1000, preload=0.9), r.name))
+    return out
+
+
+def _read_summary(out: Path) -> dict[str, dict]:
+    path = out / "summary.jsonl"
+    if not path.is_file():
+        return {}
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return {row["case"]: row for row in rows}
+
+
+def run_case(case: Case, args, out: Path, work: Path) -> dict:
+    import numpy as np
+
+    from shrinkwarp.analysis.stats import analyze_run, write_stats
+    from shrinkwarp.io import open_run
+    from shrinkwarp.params import Params
+    from shrinkwarp.run import run_ensemble
+
+    kwargs = dict(radius=args.radius, samples=args.samples, seed=args.seed, device=args.device,
+                  d_max=args.d_max, snapshot_damages=())
+    kwargs.update(case.overrides)
+    params = Params(**kwargs)
+    raw = work / f"{case.name}.h5"
+    summary = run_ensemble(params, raw, progress=not args.quiet, checkpoint_every=args.checkpoint_every,
+                           resume=(work / f"{case.name}.h5.ckpt").is_file())
+    with open_run(raw) as f:
+        group = f["realisations"]
+        steps = np.array([group[k].attrs["final_step"] for k in group])
+        device_name = str(f.attrs["device_name"])
+    stats = out / f"{case.name}_stats.h5"
+    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats)
+    crit = _critical(stats)
+    row = {
+        "case": case.name, "reference": case.reference, "overrides": case.overrides,
+        "params": params.to_dict(), "device_name": device_name,
+        "steps_mean": float(steps.mean()), "steps_max": int(steps.max()),
+        "final_damage_mean": float(summary.final_damage.mean()),
+        "final_strain_mean": float(summary.final_strain.mean()),
+        "solve_time": summary.solve_time, "cell_steps_per_second": summary.cell_steps_per_second,
+        **crit,
+    }
+    with open(out / "summary.jsonl", "a") as f:
+        f.write(json.dumps(row) + "\n")
+    if not args.keep_raw:
+        raw.unlink()
+    return row
+
+
+def _critical(stats: Path) -> dict:
+    from shrinkwarp.analysis.stats import read_stats
+
+    c = read_stats(stats)["critical"]
+    return {"d_c": float(c["d_c"]), "d_c_err": float(c["d_c_err"])}
+
+
+def report(out: Path) -> str:
+    """A markdown table: each case against its reference."""
+    from shrinkwarp.analysis.compare import compare_stats
+
+    rows = _read_summary(out)
+    lines = ["| case | reference | device | steps to stop (mean) | speed-up | d_c | d_c z | <M_av> z<=2 (median z) | <M_max> z<=2 (median z) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, row in rows.items():
+        d_c = f"{row['d_c']:.4f} +- {row['d_c_err']:.4f}"
+        ref = rows.get(row["reference"]) if row["reference"] else None
+        if ref is None:
+            lines.append(f"| {name} | | {row['device_name']} | {row['steps_mean']:,.0f} | | {d_c} | | | |")
+            continue
+        cmp = compare_stats(out / f"{ref['case']}_stats.h5", out / f"{name}_stats.h5")
+        speed = ref["steps_mean"] / row["steps_mean"]
+        cells = [f"{100 * cmp[c]['within_2']:.0f} % ({cmp[c]['median_z']:.2f})" for c in ("m_av", "m_max")]
+        lines.append(f"| {name} | {ref['case']} | {row['device_name']} | {row['steps_mean']:,.0f} | {speed:.2f} | "
+                     f"{d_c} | {cmp['d_c']['z']:.2f} | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("studies", nargs="*", help="one or more of: " + ", ".join(studies()))
+    parser.add_argument("--radius", type=float, default=60.0)
+    parser.add_argument("--samples", type=int, default=40)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cuda:0")
+    parser.add_argument("--d-max", type=float, default=0.4)
+    parser.add_argument("--adhesions", default="0.001,0.08,5", help="comma-separated D_s/<D_b> of the rate and protocol studies")
+    parser.add_argument("--out", type=Path, default=Path("docs/results/validation"))
+    parser.add_argument("--work", type=Path, default=Path("validation_work"))
+    parser.add_argument("--budget", type=float, default=None, help="start no case after this many seconds")
+    parser.add_argument("--bootstrap", type=int, default=200)
+    parser.add_argument("--checkpoint-every", type=int, default=20)
+    parser.add_argument("--keep-raw", action="store_true")
+    parser.add_argument("--quiet", action="store_true")
+    parser.add_argument("--report", action="store_true", help="write OUT/report.md and print it")
+    args = parser.parse_args(argv)
+    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")))
+    unknown = [s for s in args.studies if s not in catalogue]
+    if unknown:
+        parser.error(f"unknown study {', '.join(unknown)}; choose from {', '.join(catalogue)}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    args.work.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    cases: list[Case] = []
+    for s in args.studies:
+        cases += [c for c in catalogue[s] if c not in cases]
+    for case in cases:
+        if (args.out / f"{case.name}_stats.h5").is_file():
+            continue
+        if args.budget is not None and time.perf_counter() - start > args.budget:
+            print(f"budget of {args.budget:.0f} s spent: {case.name} and later cases not started", file=sys.stderr)
+            break
+        row = run_case(case, args, args.out, args.work)
+        print(f"{case.name}: d_c = {row['d_c']:.4f} +- {row['d_c_err']:.4f}, {row['steps_mean']:,.0f} steps, "
+              f"{row['solve_time']:.1f} s, {row['cell_steps_per_second']:.3g} cell-steps/s", flush=True)
+    if args.report:
+        text = report(args.out)
+        (args.out / "report.md").write_text(text)
+        print(text)
+    if not any(args.work.iterdir()):
+        shutil.rmtree(args.work)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
