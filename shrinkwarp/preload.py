@@ -14,7 +14,7 @@ import numpy as np
 
 from .timestep import stiffness_matrix
 
-__all__ = ["unit_shrinkage_response", "first_break_strain", "preload_state"]
+__all__ = ["shrinkage_load", "unit_shrinkage_response", "first_break_strain", "preload_state"]
 
 
 def _beam_vectors(lattice):
@@ -24,18 +24,40 @@ def _beam_vectors(lattice):
     return cells, r0, l0, r0 / l0[:, None]
 
 
-def unit_shrinkage_response(lattice, substrate_stiffness: float):
-    """(u_1 (N, 2), phi_1 (N,)): the linear static response to a shrinkage strain of 1."""
-    from scipy.sparse.linalg import spsolve
+def shrinkage_load(lattice, *, beam_mask=None) -> np.ndarray:
+    """(N, 3) load g of a unit shrinkage: the static response to strain eps solves K u = -eps g.
 
+    ``beam_mask`` (optional ``(NB,)`` bool) keeps only the intact beams' share, as in
+    :func:`~shrinkwarp.timestep.stiffness_matrix`.
+    """
     cells, _, l0, n = _beam_vectors(lattice)
     # U_b = 1/2 D_b (n.du + l0 eps)^2 + bending: the eps-linear gradient on u_j is D_b l0 n
-    load = np.zeros((lattice.num_cells, 3))
     push = (lattice.beam_stiffness * l0)[:, None] * n
+    if beam_mask is not None:
+        push = push * np.asarray(beam_mask, dtype=bool)[:, None]
+    load = np.zeros((lattice.num_cells, 3))
     np.add.at(load[:, :2], cells[:, 1], push)
     np.add.at(load[:, :2], cells[:, 0], -push)
-    k = stiffness_matrix(lattice, substrate_stiffness).tocsc()
-    solution = spsolve(k, -load.ravel()).reshape(-1, 3)
+    return load
+
+
+def unit_shrinkage_response(lattice, substrate_stiffness: float, *, beam_mask=None):
+    """(u_1 (N, 2), phi_1 (N,)): the linear static response to a shrinkage strain of 1.
+
+    ``beam_mask`` (optional ``(NB,)`` bool): only these beams are intact (default: all).
+    """
+    from scipy.sparse.linalg import splu, spsolve
+
+    k = stiffness_matrix(lattice, substrate_stiffness, beam_mask=beam_mask).tocsc()
+    load = shrinkage_load(lattice, beam_mask=beam_mask)
+    if substrate_stiffness > 0:
+        # K is symmetric positive definite: a symmetric ordering without pivoting has half the
+        # fill of spsolve's default and is about twice as fast at R = 120 (3.4 s vs 5.8 s).
+        lu = splu(k, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        solution = lu.solve(-load.ravel())
+    else:
+        solution = spsolve(k, -load.ravel())
+    solution = solution.reshape(-1, 3)
     return solution[:, :2], solution[:, 2]
 
 

@@ -40,12 +40,22 @@ def _beam_stiffness_blocks(lattice):
     return blocks
 
 
-def stiffness_matrix(lattice, substrate_stiffness: float):
-    """Sparse (3N, 3N) stiffness matrix of the intact lattice at rest, DOF order (x, y, phi) per cell."""
+def stiffness_matrix(lattice, substrate_stiffness: float, *, beam_mask=None):
+    """Sparse (3N, 3N) stiffness matrix of the lattice at rest, DOF order (x, y, phi) per cell.
+
+    Args:
+        lattice: The :class:`~shrinkwarp.lattice.Lattice`.
+        substrate_stiffness: D_s of the substrate spring on every cell's translation.
+        beam_mask: Optional ``(NB,)`` bool, the beams that are intact (default: all of them);
+            the others contribute nothing, as if broken.
+    """
     from scipy import sparse
 
     blocks = _beam_stiffness_blocks(lattice)
     i, j = lattice.beam_cells[:, 0], lattice.beam_cells[:, 1]
+    if beam_mask is not None:
+        beam_mask = _checked_mask(beam_mask, lattice.num_beams)
+        blocks, i, j = blocks[beam_mask], i[beam_mask], j[beam_mask]
     dofs = np.stack([3 * i, 3 * i + 1, 3 * i + 2, 3 * j, 3 * j + 1, 3 * j + 2], axis=1)
     rows = np.repeat(dofs, 6, axis=1).ravel()
     cols = np.tile(dofs, (1, 6)).ravel()
@@ -55,6 +65,14 @@ def stiffness_matrix(lattice, substrate_stiffness: float):
     diag[0::3] = substrate_stiffness
     diag[1::3] = substrate_stiffness
     return k + sparse.diags(diag)
+
+
+def _checked_mask(beam_mask, num_beams: int) -> np.ndarray:
+    """``beam_mask`` as a (num_beams,) bool array; ValueError for another shape or dtype."""
+    mask = np.asarray(beam_mask)
+    if mask.dtype != np.bool_ or mask.shape != (num_beams,):
+        raise ValueError(f"beam_mask must be a bool array of shape ({num_beams},), got {mask.dtype} {mask.shape}")
+    return mask
 
 
 def omega_max_bound(lattice, substrate_stiffness: float) -> float:
