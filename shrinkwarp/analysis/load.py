@@ -10,7 +10,11 @@ import numpy as np
 from ..io import RunFileError, open_run
 from .fragments import FragmentHistory, fragment_history
 
-__all__ = ["RunData", "load_run"]
+__all__ = ["JOB_PARAMS", "RunData", "load_run", "load_runs"]
+
+# Parameters that differ between the jobs of one grid point of a sweep (shrinkwarp.sweep) without
+# changing what is simulated: the realisation batch, and the GPU and graph size it ran with.
+JOB_PARAMS = ("samples", "first_sample", "device", "chunk_steps")
 
 
 @dataclass
@@ -26,6 +30,8 @@ class RunData:
             (beam_cells, cell_area, break order and the lattice group name).
         excluded: names of realisations left out because they diverged (their states after the
             divergence mean nothing).
+        paths: every file the realisations come from (one, or the jobs pooled by ``load_runs``);
+            each realisation's dict names its own file under ``"path"``.
     """
 
     path: str
@@ -34,6 +40,11 @@ class RunData:
     histories: list[FragmentHistory]
     realisations: list[dict]
     excluded: list[str]
+    paths: list[str] | None = None
+
+    def __post_init__(self):
+        if self.paths is None:
+            self.paths = [self.path]
 
 
 def _read(group, name, path):
@@ -79,9 +90,58 @@ def load_run(path) -> RunData:
                     "beam_cells": beam_cells,
                     "cell_area": cell_area,
                     "break_order": order,
+                    "path": str(path),
                 }
             )
     if not histories:
         raise RunFileError(f"{path}: every realisation diverged; nothing to analyse")
     return RunData(path=str(path), attrs=attrs, params=params, histories=histories, realisations=realisations,
                    excluded=excluded)
+
+
+def load_runs(paths) -> RunData:
+    """Pool the run files of one grid point (the jobs of a sweep) into one ensemble.
+
+    The files must hold the same system: equal mode and parameters apart from ``JOB_PARAMS``,
+    and no realisation twice (checked by lattice seed). The pooled ``params`` are the first file's
+    with ``samples`` the total; ``path`` is the first file, ``paths`` all of them, in the order
+    given. Raises RunFileError naming the files and the first parameter that differs.
+    """
+    paths = [paths] if isinstance(paths, (str, bytes)) or not hasattr(paths, "__iter__") else list(paths)
+    if not paths:
+        raise RunFileError("no run files to pool")
+    runs = [load_run(p) for p in paths]
+    first = runs[0]
+    if len(runs) == 1:
+        return first
+
+    def system(run):
+        return {k: v for k, v in run.params.items() if k not in JOB_PARAMS}, run.attrs.get("mode", "simulation")
+
+    ref_params, ref_mode = system(first)
+    seen = {}
+    for run in runs:
+        params, mode = system(run)
+        if mode != ref_mode:
+            raise RunFileError(f"{run.path}: a {mode} run cannot be pooled with the {ref_mode} run {first.path}")
+        for key in sorted(set(params) | set(ref_params)):
+            if params.get(key) != ref_params.get(key):
+                raise RunFileError(f"{run.path}: {key} = {params.get(key)!r} differs from {ref_params.get(key)!r} "
+                                   f"in {first.path}; only the jobs of one grid point can be pooled")
+        for real in run.realisations:
+            seed = real["attrs"].get("lattice_seed")
+            if seed is not None and int(seed) in seen:
+                raise RunFileError(f"{run.path}: realisation {real['name']} (lattice seed {int(seed)}) is also in "
+                                   f"{seen[int(seed)]}; a realisation would count twice")
+            if seed is not None:
+                seen[int(seed)] = run.path
+    params = dict(first.params, samples=sum(len(r.histories) for r in runs))
+    return RunData(
+        path=first.path,
+        attrs=first.attrs,
+        params=params,
+        histories=[h for r in runs for h in r.histories],
+        realisations=[x for r in runs for x in r.realisations],
+        excluded=[f"{r.path}:{name}" for r in runs for name in r.excluded],
+        paths=[p for r in runs for p in r.paths],
+    )

@@ -2,8 +2,9 @@
 
 Statistics file layout (format ``shrinkwarp.stats``, version 1)::
 
-    /               attrs: format, format_version, complete, source, source_mode, radius,
-                    adhesion, samples, delta, step, n_boot, shrinkwarp_version, params_json
+    /               attrs: format, format_version, complete, source, sources_json (every run
+                    file pooled, a JSON list), source_mode, radius, adhesion, samples, delta,
+                    step, n_boot, shrinkwarp_version, params_json
     /curves/        damage, m_max, m_second, m_av, m_av_m0, n_fragments and <name>_err
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
@@ -28,7 +29,7 @@ from .. import __version__
 from ..io import RunFileError, atomic_h5, open_checked
 from .ensemble import CURVES, critical_damage, ensemble_curves
 from .fragments import fragment_labels, fragment_masses
-from .load import RunData, load_run
+from .load import RunData, load_runs
 
 __all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "pooled_masses", "mass_distribution"]
 
@@ -85,9 +86,10 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
     The power-law fit covers [2 cell masses, <M_max^2nd>(d)] (the paper notes the cutoff of the
     power-law regime sits near <M_max^2nd>; the range also keeps the largest fragments out);
     the log-normal is fitted on the same range so that the two can be compared by AIC.
-    Realisations that diverged are left out (``run.excluded``).
+    Realisations that diverged are left out (``run.excluded``). ``path`` may also be a list of
+    run files, the jobs of one grid point of a sweep, which are pooled (``load_runs``).
     """
-    run = load_run(path)
+    run = load_runs(path)
     curves = ensemble_curves(run.histories, step=step)
     critical = critical_damage(run.histories, step=step, n_boot=n_boot, seed=seed)
     if pm_damages is None:
@@ -133,6 +135,7 @@ def write_stats(analysis: Analysis, path) -> Path:
     run = analysis.run
     with atomic_h5(path, STATS_FORMAT, STATS_VERSION) as f:
         f.attrs["source"] = os.path.abspath(run.path)
+        f.attrs["sources_json"] = json.dumps([os.path.abspath(p) for p in run.paths])
         f.attrs["source_mode"] = run.attrs.get("mode", "simulation")
         f.attrs["params_json"] = json.dumps(run.params, sort_keys=True)
         for key in ("radius", "adhesion", "delta"):
