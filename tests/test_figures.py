@@ -1,0 +1,198 @@
+"""The figure layer: every paper figure drawn from a tiny campaign by scripts/make_figures.py."""
+
+import contextlib
+import io
+import json
+import runpy
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pytest
+from figure_data import make_tiny_campaign
+
+from shrinkwarp import cli, figures
+from shrinkwarp.analysis.stats import read_stats
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
+MAKE_FIGURES = runpy.run_path(str(SCRIPT))  # the script's functions, without running main
+
+
+def crack_field_json(adhesions=(0.001, 0.08, 5.0)):
+    """A crack-field result as `shrinkwarp crack-field` describes it: per adhesion x, mean, err, A, A_err; kappa."""
+    out = {"adhesions": {}, "kappa": 0.3, "kappa_err": 0.04}
+    x = np.arange(1.0, 30.0, 2.0)
+    for a in adhesions:
+        amplitude = 0.7 * a**-0.3
+        out["adhesions"][f"{a:g}"] = {"x": x.tolist(), "mean": (amplitude / x + 1).tolist(),
+                                      "err": (0.02 * np.ones_like(x)).tolist(), "A": amplitude, "A_err": 0.05}
+    return out
+
+
+def make_figures(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = MAKE_FIGURES["main"]([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    root = make_tiny_campaign(tmp_path_factory.mktemp("campaign"))
+    (root / "crack_field.json").write_text(json.dumps(crack_field_json()))
+    return root
+
+
+@pytest.fixture(scope="module")
+def drawn(campaign, tmp_path_factory):
+    out = tmp_path_factory.mktemp("figures")
+    rc, stdout, stderr = make_figures([campaign, "-o", out, "--step", "0.005",
+                                       "--bootstrap", "10", "--dpi", "60"])
+    assert rc == 0, stdout + stderr
+    return out, stdout
+
+
+def _nontrivial(png: Path):
+    import matplotlib.image as mpimg
+
+    assert png.is_file(), f"{png.name} was not written"
+    assert png.stat().st_size > 5000, f"{png.name} is only {png.stat().st_size} bytes"
+    rgb = mpimg.imread(png)[..., :3].reshape(-1, 3)
+    colours = np.unique((rgb * 255).astype(np.uint8), axis=0)
+    assert len(colours) > 20, f"{png.name} has {len(colours)} colours: next to blank"
+
+
+def test_every_figure_is_drawn(drawn):
+    out, stdout = drawn
+    for number, name in MAKE_FIGURES["FIGURES"].items():
+        _nontrivial(out / f"{name}.png")
+        assert f"Fig. {number}: wrote" in stdout
+    assert "skipped" not in stdout
+    # the tiny curves have <M_av> = 0 (no fragment yet) within 0.04 of d_c, which a log collapse
+    # cannot take: the window is narrowed, and it says so
+    assert "collapse of adhesion0.08: half-window narrowed to" in stdout
+
+
+def test_comparison_table_next_to_the_paper(drawn):
+    out, stdout = drawn
+    table = (out / "comparison.md").read_text()
+    assert table.strip() in stdout
+    assert "| d_c(R = 8) (paper: R = 120) | 0.08 |" in table and "| 0.171 |" in table
+    for row in ("| d_c(inf), joint collapse | 0.08 |", "| 1/nu | 0.08 |", "| beta/nu | 1 |", "| gamma/nu | 1 |",
+                "| 1/nu | bond percolation (this lattice) |", "| tau (p(m) below d_c) | 0.08 |"):
+        assert row in table
+    assert json.loads((out / "collapse_adhesion0.08.json").read_text())["sizes"] == [5.0, 6.0, 8.0]
+
+
+def test_grid_points_use_the_statistics_that_cover_them_and_pool_jobs(campaign, drawn):
+    out, _ = drawn
+    # R = 5 at 0.08 was analysed beside its run file: used as it is, not redone
+    assert not (out / "stats" / "tiny_adhesion0.08_radius5_stats.h5").exists()
+    # R = 8 at 0.08 is two jobs: analysed together
+    pooled = read_stats(out / "stats" / "tiny_adhesion0.08_radius8_stats.h5")
+    assert pooled["attrs"]["samples"] == 4
+    assert len(json.loads(pooled["attrs"]["sources_json"])) == 2
+    again, stdout2, _ = make_figures([campaign, "-o", out, "--only", "1", "--step", "0.005"])
+    assert again == 0 and "reused" in stdout2 and "analysing" not in stdout2
+
+
+def test_pooled_jobs_equal_one_big_run(tmp_path):
+    # percolation: the same realisations as one run of 4 or as two jobs of 2 (first_sample offsets)
+    from shrinkwarp.analysis.stats import analyze_run
+
+    whole, a, b = tmp_path / "whole.h5", tmp_path / "a.h5", tmp_path / "b.h5"
+    for path, first, count in ((whole, 0, 4), (a, 0, 2), (b, 2, 2)):
+        assert cli.main(["percolate", "--radius", "6", "--samples", str(count), "--first-sample", str(first),
+                         "--quiet", "-o", str(path)]) == 0
+    one = analyze_run(whole, step=0.01, n_boot=5)
+    two = analyze_run([a, b], step=0.01, n_boot=5)
+    np.testing.assert_array_equal(one.curves.m_av, two.curves.m_av)
+    assert one.critical.d_c == two.critical.d_c
+    from shrinkwarp.analysis.load import load_runs
+    from shrinkwarp.io import RunFileError
+
+    with pytest.raises(RunFileError, match="count twice"):
+        load_runs([a, a])
+
+
+def test_clear_errors(tmp_path, campaign):
+    rc, _, err = make_figures([tmp_path / "nowhere", "-o", tmp_path / "o"])
+    assert rc == 2 and "no such file or folder" in err
+    foreign = tmp_path / "foreign.h5"
+    import h5py
+
+    with h5py.File(foreign, "w") as f:
+        f.attrs["format"] = "something.else"
+    rc, _, err = make_figures([foreign, "-o", tmp_path / "o"])
+    assert rc == 2 and "neither a shrinkwarp run file nor a statistics file" in err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc, _, err = make_figures([empty, "-o", tmp_path / "o"])
+    assert rc == 2 and "no run, statistics or crack-field files" in err
+    # two parameter sets at one grid point (here percolation runs to different d_max)
+    for d_max, name in (("0.5", "p1.h5"), ("0.9", "p2.h5")):
+        assert cli.main(["percolate", "--radius", "5", "--samples", "2", "--d-max", d_max, "--quiet",
+                         "-o", str(tmp_path / name)]) == 0
+    rc, _, err = make_figures([tmp_path / "p1.h5", tmp_path / "p2.h5", "-o", tmp_path / "o"])
+    assert rc == 2 and "differ in d_max" in err
+    rc, _, err = make_figures([campaign, "-o", tmp_path / "o", "--only", "12"])
+    assert rc == 2 and "--only" in err
+
+
+def test_skips_what_has_no_data(tmp_path):
+    path = tmp_path / "cf.json"
+    path.write_text(json.dumps(crack_field_json()))
+    rc, stdout, _ = make_figures([path, "-o", tmp_path / "o"])
+    assert rc == 0
+    assert "Fig. 1: wrote" in stdout and "Fig. 2: wrote" in stdout
+    assert "Fig. 7: skipped: no adhesion with statistics of two radii or more" in stdout
+    assert "Fig. 3: skipped: no simulation statistics" in stdout
+
+
+def test_crack_field_figure_is_tolerant():
+    from matplotlib.figure import Figure
+
+    # a list layout, nested profile and fit, no kappa (fitted here), one entry without a profile
+    data = {"profiles": [
+        {"adhesion": 0.01, "profile": {"x": [1, 2, 4], "mean": [2.0, 1.5, 1.2]}, "fit": {"A": 1.0}},
+        {"adhesion": 1.0, "A": 0.4, "A_err": 0.1},
+    ]}
+    entries, summary = figures.crack_field_entries(data)
+    assert [e["adhesion"] for e in entries] == [0.01, 1.0] and not np.isfinite(summary["kappa"])
+    fig = figures.fig2_crack_field(data, Figure())
+    assert any("fitted here" in t.get_text() for ax in fig.axes for t in ax.get_legend().get_texts())
+    with pytest.raises(ValueError, match="no force profile"):
+        figures.fig2_crack_field({"kappa": 0.3}, Figure())
+    # the layout the crack-field experiment writes as this is made: a list of adhesions, the profile
+    # nested with "error", NaN written as null, kappa as a dict of the exponent fit
+    data = {"adhesions": [{"adhesion": a, "A": 0.7 * a**-0.3, "A_err": None,
+                           "profile": {"x": [0.5, 1.5, None, 3.5], "mean": [2.0, 1.4, None, 1.1],
+                                       "error": [0.1, None, None, 0.05]}} for a in (0.001, 0.08, 5.0)],
+            "kappa": {"kappa": 0.3, "kappa_err": 0.02, "prefactor": 0.7, "prefactor_err": 0.01, "points": 3},
+            "kappa_error": None, "paper": {"A": {"0.001": 3.1, "5.0": 0.25}, "kappa": 0.3}}
+    entries, summary = figures.crack_field_entries(data)
+    assert len(entries) == 3 and summary == {"kappa": 0.3, "kappa_err": 0.02, "prefactor": 0.7}
+    assert np.isnan(entries[0]["mean"][2]) and np.isnan(entries[0]["A_err"])
+    figures.fig2_crack_field(data, Figure())
+
+
+def test_figure_functions_take_loaded_data(drawn, campaign):
+    from matplotlib.figure import Figure
+
+    out, _ = drawn
+    perc = read_stats(out / "stats" / "perc_radius12_stats.h5")
+    fig = figures.fig10_mass_distributions(perc, Figure())
+    assert any(line.get_linestyle() == "--" for line in fig.axes[0].lines)  # a power-law fit drawn
+    pattern = figures.read_pattern(campaign / "tiny_adhesion0.08_radius8_s00002.h5", 1)
+    assert pattern.index == 3 and pattern.intact_at(0.0).all()
+    assert (~pattern.intact_at(0.2)).sum() == int(np.floor(0.2 * pattern.num_beams + 1e-9))
+    with pytest.raises(ValueError, match="was not reached"):
+        figures.fig3_time_evolution(pattern, [0.1, 0.9], Figure())
+    result = json.loads((out / "collapse_adhesion0.08.json").read_text())
+    p = figures.collapse_parameters(result)
+    assert p["fit"] == "joint" and np.isfinite(p["gamma_nu"]) and len(p["sizes"]) == 3
+    with pytest.raises(ValueError, match="no 'nope' fit"):
+        figures.collapse_parameters(result, fit="nope")
