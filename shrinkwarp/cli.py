@@ -1,4 +1,4 @@
-"""Command line: ``shrinkwarp run``, ``shrinkwarp percolate``, ``shrinkwarp analyze``.
+"""Command line: ``shrinkwarp run``, ``percolate``, ``analyze``, ``collapse``, ``sweep``, ``crack-field``.
 
 Bad input exits with status 2 and one line naming the parameter and its accepted range.
 """
@@ -6,6 +6,7 @@ Bad input exits with status 2 and one line naming the parameter and its accepted
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -142,6 +143,28 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--half-window", default="0.1", help="damage window d_c(R) +- this (default 0.1)")
     col.add_argument("--bootstrap", default="30", help="bootstrap resamples (0: none; default 30)")
     col.add_argument("--no-plot", action="store_true", help="no PNG")
+
+    crk = sub.add_parser(
+        "crack-field",
+        help="force field ahead of a straight crack vs adhesion (paper Fig. 2): A and kappa -> JSON (+ PNG)",
+        description="Static linear response of the layer with a straight diagonal crack through the centre "
+        "(beams crossing it removed, breaking off) at shrinkage STRAIN; <F_n>/F_n^0 of the beams on the crack's "
+        "line ahead of both tips versus the distance x from the tip, fitted with A/x + 1 per adhesion, and "
+        "A = c (D_s/<D_b>)^-kappa. F_n^0 is the force of the same beam in the uncracked layer.",
+    )
+    crk.add_argument("--radius", default="120", help="sample radius R (default 120)")
+    crk.add_argument("--half-length", default="50", help="crack half-length l_c (default 50)")
+    crk.add_argument("--strain", default="0.007", help="shrinkage strain (default 0.007)")
+    crk.add_argument("--adhesions", default="0.001,0.008,0.08,1,5",
+                     help="comma-separated D_s/<D_b> values (default 0.001,0.008,0.08,1,5)")
+    crk.add_argument("--samples", default="4", help="lattice realisations K (default 4)")
+    crk.add_argument("--seed", default="0", help="base seed; realisation k is that of `shrinkwarp run --seed` (default 0)")
+    crk.add_argument("--disorder", default=None, help="Voronoi disorder delta in (0, 1] (default: that of run)")
+    crk.add_argument("--x-max", default=None, help="profile and fit range in x (default (R - l_c) / 2)")
+    crk.add_argument("--bin-width", default="1", help="bin width in x (lattice spacings, default 1)")
+    crk.add_argument("-o", "--output", type=Path, default=Path("crack_field.json"), help="JSON file of the results")
+    crk.add_argument("--plot", type=Path, default=None, help="PNG of the profiles and of A vs adhesion")
+    crk.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
@@ -285,6 +308,55 @@ def _cmd_collapse(args) -> int:
     return 0
 
 
+def _cmd_crack_field(args) -> int:
+    import json
+
+    from .crackfield import crack_field_experiment, plot_crack_field
+
+    def real(text, flag, name):
+        return _number(text, f"{flag} ({name})", float, "a number", math.isfinite)
+
+    def integer(text, flag, name):
+        return _number(text, f"{flag} ({name})", int, "an integer", lambda v: True)
+
+    adhesions = tuple(_number(t, "--adhesions (adhesions)", float, "comma-separated numbers > 0", lambda v: v > 0)
+                      for t in args.adhesions.split(",") if t.strip())
+    values = dict(
+        radius=real(args.radius, "--radius", "radius"),
+        half_length=real(args.half_length, "--half-length", "half_length"),
+        strain=real(args.strain, "--strain", "strain"),
+        adhesions=adhesions,
+        samples=integer(args.samples, "--samples", "samples"),
+        seed=integer(args.seed, "--seed", "seed"),
+        delta=None if args.disorder is None else real(args.disorder, "--disorder", "delta"),
+        x_max=None if args.x_max is None else real(args.x_max, "--x-max", "x_max"),
+        bin_width=real(args.bin_width, "--bin-width", "bin_width"),
+    )
+    _check_output(args.output)
+    if args.plot is not None:
+        _check_output(args.plot)
+    flags = {"half_length": "--half-length", "x_max": "--x-max", "bin_width": "--bin-width", "delta": "--disorder",
+             "adhesions": "--adhesions", "strain": "--strain"}
+    try:
+        result = crack_field_experiment(**values, progress=not args.quiet, keep_snapshot=args.plot is not None)
+    except ParameterError as exc:
+        flag = flags.get(exc.name) or f"--{exc.name.replace('_', '-')}"
+        # same message under the flag's name: "must be <accepted> (got <value>)"
+        raise ParameterError(f"{flag} ({exc.name})" if flag.lstrip("-") != exc.name else flag,
+                             str(exc).split(": must be ", 1)[1]) from None
+    args.output.write_text(json.dumps(result.to_dict(), indent=1) + "\n")
+    for r in result.results:
+        print(f"D_s/<D_b> = {r.adhesion:g}: A = {r.fit.A:.4g} +- {r.fit.A_err:.2g} ({r.fit.points} bins, "
+              f"rms residual {r.fit.rms_residual:.2g})")
+    e = result.exponent
+    print(f"kappa = {e.kappa:.3f} +- {e.kappa_err:.3f} ({e.points} adhesions with A > 0)" if e is not None
+          else f"kappa not fitted: {result.exponent_error}")
+    print(f"wrote {args.output}")
+    if args.plot is not None:
+        print(f"wrote {plot_crack_field(result, args.plot)}")
+    return 0
+
+
 def _cmd_sweep(args) -> int:
     from .sweep import expand_jobs, is_complete, load_campaign, run_sweep
 
@@ -363,6 +435,8 @@ def main(argv=None) -> int:
             return _cmd_collapse(args)
         if args.command == "sweep":
             return _cmd_sweep(args)
+        if args.command == "crack-field":
+            return _cmd_crack_field(args)
     except RunFileError as exc:
         print(f"shrinkwarp: error: {exc}", file=sys.stderr)
         return 2
