@@ -1,16 +1,29 @@
 """The kernels of one time step (MODEL.md sections 2-5), built once per floating-point type.
 
-Many realisations (samples) share one set of flat arrays: beam endpoint indices are global, and
-``cell_sample`` / ``beam_sample`` map an element to its sample's scalars (time step, substrate
-stiffness, step counters, active flag). A step is
+Many realisations (samples) share one set of flat arrays: cell and beam indices are global, and
+``cell_sample`` maps a cell to its sample's scalars (time step, substrate stiffness, counters,
+active flag). The Gear state in ``gear_u`` / ``gear_phi`` is the corrected state c_S of step S.
 
-    predict -> reset_count -> beam_forces -> contact_forces -> correct -> check_breaking
-    -> advance_samples -> capture_snapshots
+One step S -> S + 1 is a pass over the beams, the contacts of broken beams, a pass over the cells:
 
-Forces are deterministic: ``beam_forces`` and ``contact_forces`` write one result per beam, and
-``correct`` gathers the results of a cell's beams in the fixed order of its CSR row (no float
-atomics; the only atomics count integers).
+    reset_count -> beam_pass -> contact_forces -> step_cells -> advance_samples
+
+``beam_pass`` applies the breaking rule to the corrected state c_S of every intact beam (MODEL.md
+4) and lists the broken beams whose cells may touch at the predicted state p_{S+1};
+``contact_forces`` computes their contacts. ``step_cells`` does, for its cell c, everything else:
+it walks c's incident beams (a per-cell CSR of beam "ends", each holding the beam's rest vector
+and stiffnesses and a link to the neighbour), evaluates the beam loads at p_{S+1}, adds substrate
+and damping, applies the Gear corrector and computes the next predicted position. Positions
+(corrected and predicted, of every cell) are double buffered: a pass reads the buffer written by
+the previous one and writes the other, so it never reads what it writes.
+
+Both ends of an intact beam evaluate its elastic load, in the beam's own orientation (i -> j) and
+from the same bits, so they add exactly opposite forces; each end adds its result to its own cell
+in the fixed order of the cell's CSR row. No float atomics: the only atomics count integers, and a
+GPU run repeats bit for bit.
 """
+
+from typing import Any
 
 import warp as wp
 
@@ -32,6 +45,22 @@ BREAK_STRETCH = 1
 BREAK_BEND = 2
 
 
+@wp.func
+def predict_value(r0: Any, r1: Any, r2: Any, r3: Any, r4: Any, r5: Any):
+    """Row 0 of the Gear predictor (Taylor expansion of the scaled derivatives)."""
+    return r0 + r1 + r2 + r3 + r4 + r5
+
+
+@wp.func
+def link_of(other: int, end: int, broken: int):
+    """The per-end link: ``2 other + end`` (end 0: the cell is the beam's i, 1: its j), bitwise
+    complemented (negative) once the beam is broken."""
+    link = 2 * other + end
+    if broken != 0:
+        link = -link - 1
+    return link
+
+
 class StepKernels:
     """The kernels of one precision; attributes are Warp kernels (see ``make_step_kernels``)."""
 
@@ -42,108 +71,232 @@ class StepKernels:
 def make_step_kernels(scalar):
     """Build the step kernels for ``scalar`` (wp.float32 or wp.float64)."""
     vec2 = wp.types.vector(2, scalar)
+    vec3 = wp.types.vector(3, scalar)
+    vec4 = wp.types.vector(4, scalar)
     beam_geometry, elastic_load, breaking_terms = make_beam_funcs(scalar)
     contact_force = make_contact_funcs(scalar)
 
     @wp.func
-    def sample_strain(rate_dt: scalar, load_step: int):
-        return rate_dt * scalar(load_step)
+    def held(hold_steps: int, step: int, last_break: int):
+        """Whether the shrinkage is held at ``step``: a beam broke within the last ``hold_steps``."""
+        return hold_steps > 0 and last_break >= 0 and step - last_break < hold_steps
 
-    @wp.kernel
-    def predict(
-        cell_sample: wp.array(dtype=int),
-        sample_active: wp.array(dtype=int),
-        gear_u: wp.array2d(dtype=vec2),
-        gear_phi: wp.array2d(dtype=scalar),
-    ):
-        """Gear predictor: Taylor expansion of the 6 scaled derivatives (Pascal triangle), MODEL.md 5."""
-        i = wp.tid()
-        if sample_active[cell_sample[i]] == 0:
-            return
-        u0 = gear_u[0, i]
-        u1 = gear_u[1, i]
-        u2 = gear_u[2, i]
-        u3 = gear_u[3, i]
-        u4 = gear_u[4, i]
-        u5 = gear_u[5, i]
-        two = scalar(2.0)
-        three = scalar(3.0)
-        gear_u[0, i] = u0 + u1 + u2 + u3 + u4 + u5
-        gear_u[1, i] = u1 + two * u2 + three * u3 + scalar(4.0) * u4 + scalar(5.0) * u5
-        gear_u[2, i] = u2 + three * u3 + scalar(6.0) * u4 + scalar(10.0) * u5
-        gear_u[3, i] = u3 + scalar(4.0) * u4 + scalar(10.0) * u5
-        gear_u[4, i] = u4 + scalar(5.0) * u5
-        p0 = gear_phi[0, i]
-        p1 = gear_phi[1, i]
-        p2 = gear_phi[2, i]
-        p3 = gear_phi[3, i]
-        p4 = gear_phi[4, i]
-        p5 = gear_phi[5, i]
-        gear_phi[0, i] = p0 + p1 + p2 + p3 + p4 + p5
-        gear_phi[1, i] = p1 + two * p2 + three * p3 + scalar(4.0) * p4 + scalar(5.0) * p5
-        gear_phi[2, i] = p2 + three * p3 + scalar(6.0) * p4 + scalar(10.0) * p5
-        gear_phi[3, i] = p3 + scalar(4.0) * p4 + scalar(10.0) * p5
-        gear_phi[4, i] = p4 + scalar(5.0) * p5
-
-    @wp.kernel
-    def beam_forces(
+    @wp.func
+    def beam_contact(
+        b: int,
         beam_cells: wp.array2d(dtype=int),
-        beam_sample: wp.array(dtype=int),
         beam_rest_vector: wp.array(dtype=vec2),
         beam_rest_length: wp.array(dtype=scalar),
-        beam_stiffness: wp.array(dtype=scalar),
-        beam_bending: wp.array(dtype=scalar),
-        beam_break_step: wp.array(dtype=int),
         beam_edge_normal: wp.array(dtype=vec2),
-        cell_radius: wp.array(dtype=scalar),
-        sample_active: wp.array(dtype=int),
-        sample_rate_dt: wp.array(dtype=scalar),
-        sample_load_step: wp.array(dtype=int),
+        beam_edge_midpoint: wp.array(dtype=vec2),
+        cell_vertex_start: wp.array(dtype=int),
+        vertex_local: wp.array(dtype=vec2),
+        pos: wp.array(dtype=vec3),
+        contact_modulus: scalar,
+    ):
+        """Contact of broken beam b at positions ``pos``: repulsion E_c A_ov / l0 (MODEL.md 3).
+
+        In a frame centred on the midpoint of the former shared edge: the overlap is a thin sliver
+        along it, so the Green's-theorem terms stay small and float32 rounding of the crossing
+        points (large along nearly parallel faces) multiplies no lever arm.
+        """
+        i = beam_cells[b, 0]
+        j = beam_cells[b, 1]
+        pi = pos[i]
+        pj = pos[j]
+        midpoint = beam_edge_midpoint[b]
+        x_i = vec2(pi[0], pi[1]) - midpoint
+        x_j = beam_rest_vector[b] + vec2(pj[0], pj[1]) - midpoint
+        start_i = cell_vertex_start[i]
+        start_j = cell_vertex_start[j]
+        f, ti, tj = contact_force(
+            vertex_local, start_i, cell_vertex_start[i + 1] - start_i, x_i, pi[2],
+            start_j, cell_vertex_start[j + 1] - start_j, x_j, pj[2],
+            beam_rest_length[b], contact_modulus, beam_edge_normal[b],
+        )
+        return vec4(f[0], f[1], ti, tj)
+
+    @wp.func
+    def oriented(own: vec3, other: vec3, end: int):
+        """(u_j - u_i, phi_i, phi_j) of a beam seen from one of its ends; the same bits from both."""
+        if end == 1:
+            return vec2(own[0] - other[0], own[1] - other[1]), other[2], own[2]
+        return vec2(other[0] - own[0], other[1] - own[1]), own[2], other[2]
+
+    @wp.func
+    def cell_beam_load(
+        c: int,
+        strain: scalar,
+        cell_beam_start: wp.array(dtype=int),
+        cell_beam_entry: wp.array(dtype=int),
+        end_geometry: wp.array(dtype=vec4),
+        end_link: wp.array(dtype=int),
+        pos_pred: wp.array(dtype=vec3),
+        contact_result: wp.array(dtype=vec4),
+        write_beams: int,
+        beam_load: wp.array(dtype=vec4),
+    ):
+        """Sum of the beam loads on cell c at the predicted state, in the order of its CSR row.
+
+        Intact beams act elastically at shrinkage ``strain`` (MODEL.md 3), broken ones by the
+        contact that ``contact_forces`` left in ``contact_result``. With ``write_beams`` the i end
+        stores the beam's (force on j, torque on i, torque on j) in ``beam_load``.
+        """
+        force = vec2(scalar(0.0), scalar(0.0))
+        torque = scalar(0.0)
+        own = pos_pred[c]
+        for e in range(cell_beam_start[c], cell_beam_start[c + 1]):
+            link = end_link[e]
+            load = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
+            if link < 0:
+                link = -link - 1
+                load = contact_result[cell_beam_entry[e] >> 1]
+            else:
+                geo = end_geometry[e]
+                r0 = vec2(geo[0], geo[1])
+                du, phi_i, phi_j = oriented(own, pos_pred[link >> 1], link & 1)
+                f, ti, tj = elastic_load(r0, wp.length(r0), geo[2], geo[3], du, phi_i, phi_j, strain)
+                load = vec4(f[0], f[1], ti, tj)
+            if (link & 1) == 1:
+                force += vec2(load[0], load[1])
+                torque += load[3]
+            else:
+                force -= vec2(load[0], load[1])
+                torque += load[2]
+                if write_beams != 0:
+                    beam_load[cell_beam_entry[e] >> 1] = load
+        return force, torque
+
+    @wp.func
+    def unlink(c: int, b: int, cell_beam_start: wp.array(dtype=int), cell_beam_entry: wp.array(dtype=int),
+               end_link: wp.array(dtype=int)):
+        """Mark beam b broken in cell c's row of ends (a short search; once per beam and end)."""
+        for e in range(cell_beam_start[c], cell_beam_start[c + 1]):
+            if cell_beam_entry[e] >> 1 == b and end_link[e] >= 0:
+                end_link[e] = -end_link[e] - 1
+
+    @wp.kernel
+    def prime_cells(
+        cell_beam_start: wp.array(dtype=int),
+        cell_beam_entry: wp.array(dtype=int),
+        beam_cells: wp.array2d(dtype=int),
+        beam_break_step: wp.array(dtype=int),
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
-        beam_force: wp.array(dtype=vec2),
-        beam_torque: wp.array(dtype=vec2),
+        predict: int,
+        pos_corr: wp.array(dtype=vec3),
+        pos_pred: wp.array(dtype=vec3),
+        end_link: wp.array(dtype=int),
+    ):
+        """Derive the solver's scratch from the State: positions (corrected, predicted) and links.
+
+        With ``predict`` 0 the state itself stands for the predicted one (diagnostics).
+        """
+        c = wp.tid()
+        u = gear_u[0, c]
+        phi = gear_phi[0, c]
+        if predict != 0:
+            u = predict_value(gear_u[0, c], gear_u[1, c], gear_u[2, c], gear_u[3, c], gear_u[4, c], gear_u[5, c])
+            phi = predict_value(gear_phi[0, c], gear_phi[1, c], gear_phi[2, c], gear_phi[3, c], gear_phi[4, c], gear_phi[5, c])
+        pos_corr[c] = vec3(gear_u[0, c][0], gear_u[0, c][1], gear_phi[0, c])
+        pos_pred[c] = vec3(u[0], u[1], phi)
+        for e in range(cell_beam_start[c], cell_beam_start[c + 1]):
+            entry = cell_beam_entry[e]
+            b = entry >> 1
+            end = entry & 1
+            end_link[e] = link_of(beam_cells[b, 1 - end], end, wp.where(beam_break_step[b] >= 0, 1, 0))
+
+    @wp.kernel
+    def prime_samples(
+        hold_steps: int,
+        sample_step: wp.array(dtype=int),
+        sample_load_step: wp.array(dtype=int),
+        sample_last_break: wp.array(dtype=int),
+        sample_next_load: wp.array(dtype=int),
+    ):
+        """The loading step of the next step's forces: one more, unless the shrinkage is held."""
+        k = wp.tid()
+        sample_next_load[k] = sample_load_step[k] + wp.where(held(hold_steps, sample_step[k] + 1, sample_last_break[k]), 0, 1)
+
+    @wp.kernel
+    def reset_count(count: wp.array(dtype=int)):
+        count[0] = 0
+
+    @wp.kernel
+    def beam_pass(
+        beam_cells: wp.array2d(dtype=int),
+        beam_rest_vector: wp.array(dtype=vec2),
+        beam_edge_normal: wp.array(dtype=vec2),
+        cell_sample: wp.array(dtype=int),
+        cell_radius: wp.array(dtype=scalar),
+        cell_beam_start: wp.array(dtype=int),
+        cell_beam_entry: wp.array(dtype=int),
+        sample_active: wp.array(dtype=int),
+        sample_rate_dt: wp.array(dtype=scalar),
+        sample_step: wp.array(dtype=int),
+        sample_load_step: wp.array(dtype=int),
+        eps_th: scalar,
+        theta_th: scalar,
+        compression_breaks: int,
+        breaking: int,
+        pos_corr: wp.array(dtype=vec3),
+        pos_pred: wp.array(dtype=vec3),
+        end_link: wp.array(dtype=int),
+        beam_break_step: wp.array(dtype=int),
+        beam_break_value: wp.array(dtype=scalar),
+        beam_break_strain: wp.array(dtype=scalar),
+        beam_break_mode: wp.array(dtype=int),
+        sample_broken: wp.array(dtype=int),
+        sample_last_break: wp.array(dtype=int),
+        contact_result: wp.array(dtype=vec4),
         contact_count: wp.array(dtype=int),
         contact_beams: wp.array(dtype=int),
     ):
-        """Per beam: elastic force and torques if intact (MODEL.md 3); broken beams that may touch
-        are listed for ``contact_forces``.
+        """Per beam: the breaking rule at the corrected state c_S, then, if broken, the contact test.
 
-        Evaluated at the predicted state and at l(t + dt). ``beam_force[b]`` is the force on
-        cell j (cell i gets minus it); ``beam_torque[b]`` holds the torques on (i, j).
+        An intact beam is checked at the corrected positions and the shrinkage of step S (MODEL.md
+        4); if it breaks, its step, value, strain and dominant term are recorded and both of its
+        ends are marked broken, so that ``step_cells`` gives it contact instead of elasticity from
+        this step on. A broken beam is then tested at the predicted state: at rest the shared edge
+        separates the two polygons along its normal n; translations move each polygon's extent
+        along n by u.n, and a rotation by phi moves no vertex farther than |phi| r, so once the
+        crack has opened by more than that they cannot overlap and the contact is zero. The other
+        broken beams are listed for ``contact_forces``, which then runs in full warps of candidates.
         """
         b = wp.tid()
-        zero = scalar(0.0)
-        k = beam_sample[b]
-        if sample_active[k] == 0:
-            return
         i = beam_cells[b, 0]
         j = beam_cells[b, 1]
-        du = gear_u[0, j] - gear_u[0, i]
-        if beam_break_step[b] < 0:
-            strain = sample_strain(sample_rate_dt[k], sample_load_step[k] + 1)
-            f, ti, tj = elastic_load(
-                beam_rest_vector[b],
-                beam_rest_length[b],
-                beam_stiffness[b],
-                beam_bending[b],
-                du,
-                gear_phi[0, i],
-                gear_phi[0, j],
-                strain,
-            )
-            beam_force[b] = f
-            beam_torque[b] = vec2(ti, tj)
+        k = cell_sample[i]
+        if sample_active[k] == 0:
             return
-        beam_force[b] = vec2(zero, zero)
-        beam_torque[b] = vec2(zero, zero)
-        # At rest the shared edge separates the two polygons along its normal n. Translations move
-        # each polygon's extent along n by u.n, a rotation by phi moves no vertex farther than
-        # |phi| r: so once the crack has opened by more than that, they cannot overlap. This O(1)
-        # test ends most broken beams; the others go to a compact list, so that the expensive
-        # polygon clipping runs in full warps of candidates instead of stalling warps of beams.
-        opening = wp.dot(du, beam_edge_normal[b])
-        if opening > wp.abs(gear_phi[0, i]) * cell_radius[i] + wp.abs(gear_phi[0, j]) * cell_radius[j]:
+        if beam_break_step[b] < 0:
+            if breaking == 0:
+                return
+            pi = pos_corr[i]
+            pj = pos_corr[j]
+            r0 = beam_rest_vector[b]
+            strain = sample_rate_dt[k] * scalar(sample_load_step[k])
+            stretch, bend = breaking_terms(
+                r0, wp.length(r0), vec2(pj[0] - pi[0], pj[1] - pi[1]), pi[2], pj[2], strain,
+                eps_th, theta_th, compression_breaks,
+            )
+            value = stretch + bend
+            if value < scalar(1.0):
+                return
+            step = sample_step[k]
+            beam_break_step[b] = step
+            beam_break_value[b] = value
+            beam_break_strain[b] = strain
+            beam_break_mode[b] = wp.where(stretch >= bend, BREAK_STRETCH, BREAK_BEND)
+            wp.atomic_add(sample_broken, k, 1)
+            wp.atomic_max(sample_last_break, k, step)
+            unlink(i, b, cell_beam_start, cell_beam_entry, end_link)
+            unlink(j, b, cell_beam_start, cell_beam_entry, end_link)
+        pi = pos_pred[i]
+        pj = pos_pred[j]
+        opening = wp.dot(vec2(pj[0] - pi[0], pj[1] - pi[1]), beam_edge_normal[b])
+        if opening > wp.abs(pi[2]) * cell_radius[i] + wp.abs(pj[2]) * cell_radius[j]:
+            contact_result[b] = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
             return
         slot = wp.atomic_add(contact_count, 0, 1)  # integer: the list order may vary, results do not
         if slot < contact_beams.shape[0]:  # always true after reset_count; a guard, not a limit
@@ -160,13 +313,11 @@ def make_step_kernels(scalar):
         beam_edge_midpoint: wp.array(dtype=vec2),
         cell_vertex_start: wp.array(dtype=int),
         vertex_local: wp.array(dtype=vec2),
-        gear_u: wp.array2d(dtype=vec2),
-        gear_phi: wp.array2d(dtype=scalar),
+        pos_pred: wp.array(dtype=vec3),
         contact_modulus: scalar,
-        beam_force: wp.array(dtype=vec2),
-        beam_torque: wp.array(dtype=vec2),
+        contact_result: wp.array(dtype=vec4),
     ):
-        """Contact of the listed broken beams: repulsion E_c A_ov / l0 (MODEL.md 3, "Contact").
+        """Contact of the listed broken beams at the predicted state, one result per beam.
 
         Launched over all beams; threads past ``contact_count`` return at once. Each result goes
         to its own beam's slot, so the outcome does not depend on the order of the list.
@@ -175,73 +326,165 @@ def make_step_kernels(scalar):
         if t >= wp.min(contact_count[0], contact_beams.shape[0]):
             return
         b = contact_beams[t]
-        i = beam_cells[b, 0]
-        j = beam_cells[b, 1]
-        # A frame centred on the midpoint of the former shared edge: the overlap is a thin sliver
-        # along it, so the Green's-theorem terms cross(s0, s1) stay small and float32 rounding of
-        # the crossing points (large along nearly parallel faces) multiplies no lever arm.
-        midpoint = beam_edge_midpoint[b]
-        x_i = gear_u[0, i] - midpoint
-        x_j = beam_rest_vector[b] + gear_u[0, j] - midpoint
-        start_i = cell_vertex_start[i]
-        start_j = cell_vertex_start[j]
-        f, ti, tj = contact_force(
-            vertex_local,
-            start_i,
-            cell_vertex_start[i + 1] - start_i,
-            x_i,
-            gear_phi[0, i],
-            start_j,
-            cell_vertex_start[j + 1] - start_j,
-            x_j,
-            gear_phi[0, j],
-            beam_rest_length[b],
-            contact_modulus,
-            beam_edge_normal[b],
+        contact_result[b] = beam_contact(
+            b, beam_cells, beam_rest_vector, beam_rest_length, beam_edge_normal, beam_edge_midpoint,
+            cell_vertex_start, vertex_local, pos_pred, contact_modulus,
         )
-        beam_force[b] = f
-        beam_torque[b] = vec2(ti, tj)
 
     @wp.kernel
-    def reset_count(count: wp.array(dtype=int)):
-        count[0] = 0
-
-    @wp.func
-    def cell_load(
-        i: int,
-        k: int,
+    def step_cells(
+        cell_sample: wp.array(dtype=int),
         cell_mass: wp.array(dtype=scalar),
         cell_inertia: wp.array(dtype=scalar),
         cell_beam_start: wp.array(dtype=int),
         cell_beam_entry: wp.array(dtype=int),
+        end_geometry: wp.array(dtype=vec4),
+        sample_active: wp.array(dtype=int),
         sample_dt: wp.array(dtype=scalar),
         sample_substrate: wp.array(dtype=scalar),
-        beam_force: wp.array(dtype=vec2),
-        beam_torque: wp.array(dtype=vec2),
+        sample_rate_dt: wp.array(dtype=scalar),
+        sample_u_limit: wp.array(dtype=scalar),
+        sample_step: wp.array(dtype=int),
+        sample_next_load: wp.array(dtype=int),
         damping: scalar,
+        pos_pred_in: wp.array(dtype=vec3),
+        contact_result: wp.array(dtype=vec4),
+        end_link: wp.array(dtype=int),
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
+        pos_corr_out: wp.array(dtype=vec3),
+        pos_pred_out: wp.array(dtype=vec3),
+        sample_diverged: wp.array(dtype=int),
     ):
-        """Total force and torque on cell i of sample k at the predicted state (MODEL.md 3).
+        """One step of cell c: loads at p_{S+1}, Gear corrector, next predictor.
 
-        Beams (``cell_beam_entry`` holds ``2 b + end`` for each beam b of the cell, end 0: the
-        cell is the beam's i, 1: its j) are summed in the fixed order of the cell's CSR row, so
-        the result is deterministic; then substrate F = -D_s u and damping f = -gamma m v,
-        tau = -gamma J omega with the predicted velocities.
+        The corrector is r_k = p_k + c_k (dt^2/2 a - p_2) with the cell's total load: beams,
+        substrate F = -D_s u and damping f = -gamma m v, tau = -gamma J omega at the predicted
+        velocities (MODEL.md 3, 5). A displacement that is not finite or exceeds the sample's
+        limit, or a rotation beyond 1 rad, marks the sample as diverged at this step.
         """
+        c = wp.tid()
+        k = cell_sample[c]
+        if sample_active[k] == 0:
+            return
+        force, torque = cell_beam_load(
+            c, sample_rate_dt[k] * scalar(sample_next_load[k]), cell_beam_start, cell_beam_entry, end_geometry,
+            end_link, pos_pred_in, contact_result, 0, contact_result,
+        )
+        two = scalar(2.0)
+        three = scalar(3.0)
+        four = scalar(4.0)
+        five = scalar(5.0)
+        six = scalar(6.0)
+        ten = scalar(10.0)
+        # predicted state p = Pascal(c_S); its position is the one the neighbours saw
+        own = pos_pred_in[c]
+        u1 = gear_u[1, c]
+        u2 = gear_u[2, c]
+        u3 = gear_u[3, c]
+        u4 = gear_u[4, c]
+        u5 = gear_u[5, c]
+        f1 = gear_phi[1, c]
+        f2 = gear_phi[2, c]
+        f3 = gear_phi[3, c]
+        f4 = gear_phi[4, c]
+        f5 = gear_phi[5, c]
+        pu0 = vec2(own[0], own[1])
+        pu1 = u1 + two * u2 + three * u3 + four * u4 + five * u5
+        pu2 = u2 + three * u3 + six * u4 + ten * u5
+        pu3 = u3 + four * u4 + ten * u5
+        pu4 = u4 + five * u5
+        pf0 = own[2]
+        pf1 = f1 + two * f2 + three * f3 + four * f4 + five * f5
+        pf2 = f2 + three * f3 + six * f4 + ten * f5
+        pf3 = f3 + four * f4 + ten * f5
+        pf4 = f4 + five * f5
         dt = sample_dt[k]
-        force = -sample_substrate[k] * gear_u[0, i] - (damping * cell_mass[i] / dt) * gear_u[1, i]
-        torque = -(damping * cell_inertia[i] / dt) * gear_phi[1, i]
-        for e in range(cell_beam_start[i], cell_beam_start[i + 1]):
-            entry = cell_beam_entry[e]
-            b = entry >> 1
-            if (entry & 1) == 1:
-                force += beam_force[b]
-                torque += beam_torque[b][1]
-            else:
-                force -= beam_force[b]
-                torque += beam_torque[b][0]
-        return force, torque
+        mass = cell_mass[c]
+        inertia = cell_inertia[c]
+        force += -sample_substrate[k] * pu0 - (damping * mass / dt) * pu1
+        torque += -(damping * inertia / dt) * pf1
+        half_dt2 = scalar(0.5) * dt * dt
+        delta_u = (half_dt2 / mass) * force - pu2
+        delta_phi = (half_dt2 / inertia) * torque - pf2
+        n0 = pu0 + scalar(GEAR_C0) * delta_u
+        n1 = pu1 + scalar(GEAR_C1) * delta_u
+        n2 = pu2 + delta_u
+        n3 = pu3 + scalar(GEAR_C3) * delta_u
+        n4 = pu4 + scalar(GEAR_C4) * delta_u
+        n5 = u5 + scalar(GEAR_C5) * delta_u
+        m0 = pf0 + scalar(GEAR_C0) * delta_phi
+        m1 = pf1 + scalar(GEAR_C1) * delta_phi
+        m2 = pf2 + delta_phi
+        m3 = pf3 + scalar(GEAR_C3) * delta_phi
+        m4 = pf4 + scalar(GEAR_C4) * delta_phi
+        m5 = f5 + scalar(GEAR_C5) * delta_phi
+        gear_u[0, c] = n0
+        gear_u[1, c] = n1
+        gear_u[2, c] = n2
+        gear_u[3, c] = n3
+        gear_u[4, c] = n4
+        gear_u[5, c] = n5
+        gear_phi[0, c] = m0
+        gear_phi[1, c] = m1
+        gear_phi[2, c] = m2
+        gear_phi[3, c] = m3
+        gear_phi[4, c] = m4
+        gear_phi[5, c] = m5
+        next_u = predict_value(n0, n1, n2, n3, n4, n5)
+        pos_corr_out[c] = vec3(n0[0], n0[1], m0)
+        pos_pred_out[c] = vec3(next_u[0], next_u[1], predict_value(m0, m1, m2, m3, m4, m5))
+        # written as "not within" so that NaN, which fails every comparison, is caught too
+        if not (wp.length(n0) <= sample_u_limit[k] and wp.abs(m0) <= scalar(1.0)):
+            wp.atomic_max(sample_diverged, k, sample_step[k] + 1)
+
+    @wp.kernel
+    def advance_samples(
+        sample_max_broken: wp.array(dtype=int),
+        sample_max_load_step: wp.array(dtype=int),
+        sample_cell_start: wp.array(dtype=int),
+        sample_broken: wp.array(dtype=int),
+        sample_active: wp.array(dtype=int),
+        sample_step: wp.array(dtype=int),
+        sample_load_step: wp.array(dtype=int),
+        sample_next_load: wp.array(dtype=int),
+        sample_snapshot_damage: wp.array2d(dtype=int),
+        sample_snapshot_step: wp.array2d(dtype=int),
+        sample_diverged: wp.array(dtype=int),
+        sample_last_break: wp.array(dtype=int),
+        hold_steps: int,
+        pos_corr_checked: wp.array(dtype=vec3),
+        snapshot_u: wp.array2d(dtype=vec2),
+        snapshot_phi: wp.array2d(dtype=scalar),
+    ):
+        """Per sample, after ``step_cells``: count the step, take due snapshots, choose the next
+        loading step, stop at d_max / eps_max or on divergence.
+
+        The breaks found in this pass belong to the state c_S that ``step_cells`` checked
+        (``pos_corr_checked``); a snapshot whose beam count they reached is copied from it, so
+        the saved displacements and the intact mask are of the same state. With ``hold_steps > 0``
+        the shrinkage is held while a beam broke within the last ``hold_steps`` steps, so that an
+        avalanche runs at fixed l (MODEL.md 5); the breaks of c_S decide from step S + 2 on.
+        """
+        k = wp.tid()
+        if sample_active[k] == 0:
+            return
+        checked = sample_step[k]
+        broken = sample_broken[k]
+        for s in range(sample_snapshot_damage.shape[1]):
+            if sample_snapshot_step[k, s] < 0 and broken >= sample_snapshot_damage[k, s]:
+                sample_snapshot_step[k, s] = checked
+                for c in range(sample_cell_start[k], sample_cell_start[k + 1]):  # twice a run
+                    p = pos_corr_checked[c]
+                    snapshot_u[s, c] = vec2(p[0], p[1])
+                    snapshot_phi[s, c] = p[2]
+        step = checked + 1
+        sample_step[k] = step
+        load = sample_next_load[k]
+        sample_load_step[k] = load
+        sample_next_load[k] = load + wp.where(held(hold_steps, step + 1, sample_last_break[k]), 0, 1)
+        if broken >= sample_max_broken[k] or load >= sample_max_load_step[k] or sample_diverged[k] >= 0:
+            sample_active[k] = 0
 
     @wp.kernel
     def cell_loads(
@@ -250,243 +493,74 @@ def make_step_kernels(scalar):
         cell_inertia: wp.array(dtype=scalar),
         cell_beam_start: wp.array(dtype=int),
         cell_beam_entry: wp.array(dtype=int),
+        end_geometry: wp.array(dtype=vec4),
         sample_dt: wp.array(dtype=scalar),
         sample_substrate: wp.array(dtype=scalar),
-        beam_force: wp.array(dtype=vec2),
-        beam_torque: wp.array(dtype=vec2),
+        sample_rate_dt: wp.array(dtype=scalar),
+        sample_next_load: wp.array(dtype=int),
         damping: scalar,
+        pos_pred: wp.array(dtype=vec3),
+        contact_result: wp.array(dtype=vec4),
+        end_link: wp.array(dtype=int),
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
+        beam_load: wp.array(dtype=vec4),
         force: wp.array(dtype=vec2),
         torque: wp.array(dtype=scalar),
     ):
-        """Diagnostics: the force and torque that ``correct`` would apply to every cell."""
-        i = wp.tid()
-        f, t = cell_load(
-            i, cell_sample[i], cell_mass, cell_inertia, cell_beam_start, cell_beam_entry, sample_dt,
-            sample_substrate, beam_force, beam_torque, damping, gear_u, gear_phi,
-        )
-        force[i] = f
-        torque[i] = t
-
-    @wp.kernel
-    def correct(
-        cell_sample: wp.array(dtype=int),
-        cell_mass: wp.array(dtype=scalar),
-        cell_inertia: wp.array(dtype=scalar),
-        cell_beam_start: wp.array(dtype=int),
-        cell_beam_entry: wp.array(dtype=int),
-        sample_active: wp.array(dtype=int),
-        sample_dt: wp.array(dtype=scalar),
-        sample_substrate: wp.array(dtype=scalar),
-        beam_force: wp.array(dtype=vec2),
-        beam_torque: wp.array(dtype=vec2),
-        damping: scalar,
-        sample_u_limit: wp.array(dtype=scalar),
-        sample_step: wp.array(dtype=int),
-        gear_u: wp.array2d(dtype=vec2),
-        gear_phi: wp.array2d(dtype=scalar),
-        sample_diverged: wp.array(dtype=int),
-    ):
-        """Gear corrector r_k += c_k (dt^2/2 a - r_2^p) with the cell's total load (MODEL.md 5).
-
-        A displacement that is not finite or exceeds the sample's limit, or a rotation beyond
-        1 rad, marks the sample as diverged at this step (``sample_diverged``), which stops it.
-        """
-        i = wp.tid()
-        k = cell_sample[i]
-        if sample_active[k] == 0:
-            return
-        force, torque = cell_load(
-            i, k, cell_mass, cell_inertia, cell_beam_start, cell_beam_entry, sample_dt,
-            sample_substrate, beam_force, beam_torque, damping, gear_u, gear_phi,
+        """Diagnostics: the loads ``step_cells`` would apply if the current state were the predicted
+        one, per cell (beams, substrate, damping at the velocity of ``gear_*[1]``) and per beam
+        (``beam_load``, written by the i end)."""
+        c = wp.tid()
+        k = cell_sample[c]
+        f, t = cell_beam_load(
+            c, sample_rate_dt[k] * scalar(sample_next_load[k]), cell_beam_start, cell_beam_entry, end_geometry,
+            end_link, pos_pred, contact_result, 1, beam_load,
         )
         dt = sample_dt[k]
-        mass = cell_mass[i]
-        inertia = cell_inertia[i]
-        u = gear_u[0, i]
-        half_dt2 = scalar(0.5) * dt * dt
-        delta_u = (half_dt2 / mass) * force - gear_u[2, i]
-        delta_phi = (half_dt2 / inertia) * torque - gear_phi[2, i]
-        gear_u[0, i] = u + scalar(GEAR_C0) * delta_u
-        gear_u[1, i] = gear_u[1, i] + scalar(GEAR_C1) * delta_u
-        gear_u[2, i] = gear_u[2, i] + delta_u
-        gear_u[3, i] = gear_u[3, i] + scalar(GEAR_C3) * delta_u
-        gear_u[4, i] = gear_u[4, i] + scalar(GEAR_C4) * delta_u
-        gear_u[5, i] = gear_u[5, i] + scalar(GEAR_C5) * delta_u
-        gear_phi[0, i] = gear_phi[0, i] + scalar(GEAR_C0) * delta_phi
-        gear_phi[1, i] = gear_phi[1, i] + scalar(GEAR_C1) * delta_phi
-        gear_phi[2, i] = gear_phi[2, i] + delta_phi
-        gear_phi[3, i] = gear_phi[3, i] + scalar(GEAR_C3) * delta_phi
-        gear_phi[4, i] = gear_phi[4, i] + scalar(GEAR_C4) * delta_phi
-        gear_phi[5, i] = gear_phi[5, i] + scalar(GEAR_C5) * delta_phi
-        # written as "not within" so that NaN, which fails every comparison, is caught too
-        u_new = gear_u[0, i]
-        phi_new = gear_phi[0, i]
-        if not (wp.length(u_new) <= sample_u_limit[k] and wp.abs(phi_new) <= scalar(1.0)):
-            wp.atomic_max(sample_diverged, k, sample_step[k] + 1)
-
-    @wp.kernel
-    def check_breaking(
-        beam_cells: wp.array2d(dtype=int),
-        beam_sample: wp.array(dtype=int),
-        beam_rest_vector: wp.array(dtype=vec2),
-        beam_rest_length: wp.array(dtype=scalar),
-        sample_active: wp.array(dtype=int),
-        sample_rate_dt: wp.array(dtype=scalar),
-        sample_step: wp.array(dtype=int),
-        sample_load_step: wp.array(dtype=int),
-        gear_u: wp.array2d(dtype=vec2),
-        gear_phi: wp.array2d(dtype=scalar),
-        eps_th: scalar,
-        theta_th: scalar,
-        compression_breaks: int,
-        enabled: int,
-        sample_diverged: wp.array(dtype=int),
-        sample_last_break: wp.array(dtype=int),
-        beam_break_step: wp.array(dtype=int),
-        beam_break_value: wp.array(dtype=scalar),
-        beam_break_strain: wp.array(dtype=scalar),
-        beam_break_mode: wp.array(dtype=int),
-        sample_broken: wp.array(dtype=int),
-    ):
-        """Breaking rule on the corrected state at t + dt (MODEL.md 4); records step, value, strain, mode.
-
-        All beams over threshold in one step break together; their order inside the step is
-        fixed later by (value descending, beam index), so no ordering is needed here. The
-        per-sample count uses an integer atomic, which is exact.
-        """
-        b = wp.tid()
-        k = beam_sample[b]
-        if enabled == 0 or sample_active[k] == 0 or beam_break_step[b] >= 0 or sample_diverged[k] >= 0:
-            return  # a diverged state (flagged by correct in this step) breaks nothing
-        i = beam_cells[b, 0]
-        j = beam_cells[b, 1]
-        strain = sample_strain(sample_rate_dt[k], sample_load_step[k] + 1)
-        stretch, bend = breaking_terms(
-            beam_rest_vector[b],
-            beam_rest_length[b],
-            gear_u[0, j] - gear_u[0, i],
-            gear_phi[0, i],
-            gear_phi[0, j],
-            strain,
-            eps_th,
-            theta_th,
-            compression_breaks,
-        )
-        value = stretch + bend
-        if value >= scalar(1.0):
-            beam_break_step[b] = sample_step[k] + 1
-            beam_break_value[b] = value
-            beam_break_strain[b] = strain
-            if stretch >= bend:
-                beam_break_mode[b] = BREAK_STRETCH
-            else:
-                beam_break_mode[b] = BREAK_BEND
-            wp.atomic_add(sample_broken, k, 1)
-            wp.atomic_max(sample_last_break, k, sample_step[k] + 1)
-
-    @wp.kernel
-    def advance_samples(
-        sample_max_broken: wp.array(dtype=int),
-        sample_max_load_step: wp.array(dtype=int),
-        sample_broken: wp.array(dtype=int),
-        sample_active: wp.array(dtype=int),
-        sample_step: wp.array(dtype=int),
-        sample_load_step: wp.array(dtype=int),
-        sample_snapshot_damage: wp.array2d(dtype=int),
-        sample_snapshot_step: wp.array2d(dtype=int),
-        sample_diverged: wp.array(dtype=int),
-        sample_last_break: wp.array(dtype=int),
-        hold_steps: int,
-    ):
-        """Per sample: count the step, mark snapshots whose damage was reached, stop at d_max / eps_max
-        or on divergence.
-
-        A snapshot s is due when the broken count first reaches ``sample_snapshot_damage[k, s]``
-        (a beam count); the step is recorded and ``capture_snapshots`` copies the state. With
-        ``hold_steps > 0`` the shrinkage is held (no loading step) while a beam broke within the
-        last ``hold_steps`` steps, so that an avalanche runs at fixed l (MODEL.md 5).
-        """
-        k = wp.tid()
-        if sample_active[k] == 0:
-            return
-        step = sample_step[k] + 1
-        sample_step[k] = step
-        last = sample_last_break[k]
-        if hold_steps == 0 or last < 0 or step - last >= hold_steps:
-            sample_load_step[k] = sample_load_step[k] + 1
-        broken = sample_broken[k]
-        for s in range(sample_snapshot_damage.shape[1]):
-            if sample_snapshot_step[k, s] < 0 and broken >= sample_snapshot_damage[k, s]:
-                sample_snapshot_step[k, s] = step
-        if broken >= sample_max_broken[k] or sample_load_step[k] >= sample_max_load_step[k]:
-            sample_active[k] = 0
-        if sample_diverged[k] >= 0:
-            sample_active[k] = 0
-
-    @wp.kernel
-    def capture_snapshots(
-        cell_sample: wp.array(dtype=int),
-        sample_step: wp.array(dtype=int),
-        sample_snapshot_step: wp.array2d(dtype=int),
-        gear_u: wp.array2d(dtype=vec2),
-        gear_phi: wp.array2d(dtype=scalar),
-        snapshot_u: wp.array2d(dtype=vec2),
-        snapshot_phi: wp.array2d(dtype=scalar),
-    ):
-        """Copy a cell's corrected state into every snapshot that became due at its sample's current step."""
-        i = wp.tid()
-        k = cell_sample[i]
-        step = sample_step[k]
-        for s in range(sample_snapshot_step.shape[1]):
-            if sample_snapshot_step[k, s] == step:
-                snapshot_u[s, i] = gear_u[0, i]
-                snapshot_phi[s, i] = gear_phi[0, i]
+        p = pos_pred[c]
+        force[c] = f - sample_substrate[k] * vec2(p[0], p[1]) - (damping * cell_mass[c] / dt) * gear_u[1, c]
+        torque[c] = t - (damping * cell_inertia[c] / dt) * gear_phi[1, c]
 
     @wp.kernel
     def beam_energy(
-        beam_cells: wp.array2d(dtype=int),
-        beam_sample: wp.array(dtype=int),
-        beam_rest_vector: wp.array(dtype=vec2),
-        beam_rest_length: wp.array(dtype=scalar),
-        beam_stiffness: wp.array(dtype=scalar),
-        beam_bending: wp.array(dtype=scalar),
-        beam_break_step: wp.array(dtype=int),
+        cell_sample: wp.array(dtype=int),
+        cell_beam_start: wp.array(dtype=int),
+        cell_beam_entry: wp.array(dtype=int),
+        end_geometry: wp.array(dtype=vec4),
+        end_link: wp.array(dtype=int),
         sample_rate_dt: wp.array(dtype=scalar),
         sample_load_step: wp.array(dtype=int),
-        gear_u: wp.array2d(dtype=vec2),
-        gear_phi: wp.array2d(dtype=scalar),
+        pos_corr: wp.array(dtype=vec3),
         energy: wp.array(dtype=scalar),
     ):
-        """Elastic energy U_b of every intact beam at the current (corrected) state (diagnostics)."""
-        b = wp.tid()
-        energy[b] = scalar(0.0)
-        if beam_break_step[b] >= 0:
-            return
-        k = beam_sample[b]
-        i = beam_cells[b, 0]
-        j = beam_cells[b, 1]
-        l0 = beam_rest_length[b]
-        strain = sample_strain(sample_rate_dt[k], sample_load_step[k])
-        r, length, extension, theta_i, theta_j = beam_geometry(
-            beam_rest_vector[b], l0, gear_u[0, j] - gear_u[0, i], gear_phi[0, i], gear_phi[0, j]
-        )
-        stretch = extension + l0 * strain
-        energy[b] = scalar(0.5) * beam_stiffness[b] * stretch * stretch + beam_bending[b] * (
-            theta_i * theta_i + theta_i * theta_j + theta_j * theta_j
-        )
+        """Elastic energy U_b of every intact beam at the corrected state (diagnostics; the i end
+        writes it; broken beams keep the zero they were given)."""
+        c = wp.tid()
+        strain = sample_rate_dt[cell_sample[c]] * scalar(sample_load_step[cell_sample[c]])
+        own = pos_corr[c]
+        for e in range(cell_beam_start[c], cell_beam_start[c + 1]):
+            link = end_link[e]
+            if link >= 0 and (link & 1) == 0:
+                geo = end_geometry[e]
+                r0 = vec2(geo[0], geo[1])
+                l0 = wp.length(r0)
+                du, phi_i, phi_j = oriented(own, pos_corr[link >> 1], 0)
+                r, length, extension, theta_i, theta_j = beam_geometry(r0, l0, du, phi_i, phi_j)
+                stretch = extension + l0 * strain
+                energy[cell_beam_entry[e] >> 1] = scalar(0.5) * geo[2] * stretch * stretch + geo[3] * (
+                    theta_i * theta_i + theta_i * theta_j + theta_j * theta_j
+                )
 
     return StepKernels(
-        predict=predict,
-        beam_forces=beam_forces,
-        contact_forces=contact_forces,
+        prime_cells=prime_cells,
+        prime_samples=prime_samples,
         reset_count=reset_count,
-        correct=correct,
-        cell_loads=cell_loads,
-        check_breaking=check_breaking,
+        beam_pass=beam_pass,
+        contact_forces=contact_forces,
+        step_cells=step_cells,
         advance_samples=advance_samples,
-        capture_snapshots=capture_snapshots,
+        cell_loads=cell_loads,
         beam_energy=beam_energy,
     )
 

@@ -19,36 +19,39 @@ __all__ = ["byte_model", "copy_bandwidth", "run_benchmark"]
 
 
 def byte_model(model) -> dict:
-    """Bytes each step kernel reads and writes, per step, counting each array element once.
+    """Bytes each step kernel must move per step in the intact state: every array element it
+    reads or writes, counted once.
 
-    Gathers (a beam reading both end cells, a cell reading its beams' results) are counted per
-    access, since they hit different addresses; per-sample scalars are cached and not counted.
-    Contact evaluation of broken beams is not in the model (it reads polygon vertices), so the
-    model is a lower bound once beams have broken.
+    ``beam_pass`` reads each beam's cells, break step and rest vector, and the corrected position
+    (and sample index) of every cell. ``step_cells`` reads a cell's sample index, CSR offset,
+    mass, inertia, predicted position and Gear values 1-5, and per incident beam end the link
+    (neighbour index and intact flag) and the end's geometry (rest vector, D_b, 2EI/l0); it writes
+    the six Gear values and the two new positions. The neighbours' positions are gathered, but a
+    cell's neighbours sit a few rows away in memory and are loaded by their own threads of the
+    same pass, so they are counted once, as those threads' reads (``gathers_per_access`` gives
+    the extra bytes if every gather went to memory). Contact evaluation of broken beams (polygon
+    vertices, the candidate list, results) is not in the model, so it is a lower bound once beams
+    have broken.
     """
     s = np.dtype(np.float64 if model.params.precision == "float64" else np.float32).itemsize
     i4 = 4
     n, nb = model.num_cells, model.num_beams
-    entries = 2 * nb  # incident-beam entries of all cells
-    v2 = 2 * s
+    ends = 2 * nb
+    vec3 = 3 * s  # (u_x, u_y, phi)
     kernels = {
-        # cell_sample; read 6 and write 5 Gear values of u (vec2) and phi
-        "predict": n * (i4 + 6 * (v2 + s) + 5 * (v2 + s)),
-        # beam_cells, beam_sample, rest vector, l0, D_b, bending, break step; u and phi of both ends;
-        # force (vec2) and torques (vec2) written
         "reset_count": 0,
-        "beam_forces": nb * (2 * i4 + i4 + v2 + 3 * s + i4 + 2 * (v2 + s) + 2 * v2),
-        # launched over all beams, but only the listed candidates do work (vertex reads unmodelled)
+        "beam_pass": nb * (2 * i4 + i4 + 2 * s) + n * (i4 + vec3),
         "contact_forces": 0,
-        # cell_sample, mass, inertia, CSR start (2), entries; beam force + torques per entry;
-        # 6 Gear values of u and phi read and written
-        "correct": n * (i4 + 2 * s + 2 * i4 + 2 * 6 * (v2 + s)) + entries * (i4 + 2 * v2),
-        # beam_cells, beam_sample, rest vector, l0, break step; u and phi of both ends
-        "check_breaking": nb * (2 * i4 + i4 + v2 + s + i4 + 2 * (v2 + s)),
+        "step_cells": n * (2 * i4 + 2 * s + vec3 + 5 * vec3 + 6 * vec3 + 2 * vec3) + ends * (i4 + 4 * s),
         "advance_samples": 0,
-        "capture_snapshots": n * i4,
     }
-    return {"per_kernel": kernels, "total": int(sum(kernels.values())), "per_cell_step": sum(kernels.values()) / n}
+    gathers = ends * vec3 + nb * 2 * vec3  # neighbours' predicted positions; both ends' corrected ones
+    return {
+        "per_kernel": kernels,
+        "total": int(sum(kernels.values())),
+        "per_cell_step": sum(kernels.values()) / n,
+        "gathers_per_access": int(gathers),
+    }
 
 
 def copy_bandwidth(device, *, nbytes: int | None = None, repeats: int = 20) -> float:
@@ -87,24 +90,26 @@ def _time_steps(solver, steps, chunk):
 
 
 def _kernel_times(solver, steps) -> dict:
-    """Mean milliseconds per step of each kernel, from eager launches with CUDA event timing."""
+    """Mean milliseconds per step of each kernel, from eager launches (CUDA event timing on a GPU)."""
     import warp as wp
 
+    names = list(solver._commands[0])
     if not solver.model.device.is_cuda:  # CPU launches are synchronous: time each in step order
-        out = dict.fromkeys(solver._commands, 0.0)
-        for _ in range(steps):
-            for name in solver._commands:
+        out = dict.fromkeys(names, 0.0)
+        solver.prime()
+        for n in range(steps):
+            for name, command in solver._commands[n % 2].items():
                 start = time.perf_counter()
-                solver.launch(name)
+                if command is not None:
+                    command.launch()
                 out[name] += (time.perf_counter() - start) / steps * 1e3
         return out
     wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
-    for _ in range(steps):
-        solver.step()
+    solver.simulate(steps, use_graph=False)
     results = wp.timing_end()
     out = {}
     for r in results:
-        key = next((k for k in solver._commands if k in r.name), r.name)
+        key = next((k for k in names if k in r.name), r.name)
         out[key] = out.get(key, 0.0) + r.elapsed / steps
     return out
 

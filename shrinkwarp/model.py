@@ -2,8 +2,7 @@
 
 Realisation k owns cells ``sample_cell_start[k]:sample_cell_start[k+1]`` and beams
 ``sample_beam_start[k]:sample_beam_start[k+1]``. Beam endpoint indices are global, so kernels
-never need to know that samples exist; per-sample scalars are reached through ``cell_sample``
-and ``beam_sample``. Nothing in a Model changes during a run: broken beams are flags in State.
+never need to know that samples exist; per-sample scalars are reached through ``cell_sample``. Nothing in a Model changes during a run: broken beams are flags in State.
 """
 
 from __future__ import annotations
@@ -43,18 +42,21 @@ class Model:
 
     Cell arrays (length N, all samples): ``cell_sample`` (int32), ``cell_mass`` (rho h A),
     ``cell_inertia`` (polar moment J about the centroid), ``cell_radius`` (largest vertex distance
-    from the centroid, for the contact bounding test), ``cell_beam_start`` (N+1, CSR offsets)
-    and ``cell_beam_entry`` (2 N_B entries ``2 b + end``), ``cell_vertex_start`` (N+1) and
-    ``vertex_local`` (vertices relative to the rest centroid, counter-clockwise).
+    from the centroid, for the contact bounding test), ``cell_beam_start`` (N+1, CSR offsets of
+    the cell's beam ends), ``cell_vertex_start`` (N+1) and ``vertex_local`` (vertices relative to
+    the rest centroid, counter-clockwise).
 
-    Beam arrays (length N_B): ``beam_cells`` (N_B, 2), ``beam_sample``, ``beam_rest_vector``
-    (c_j - c_i), ``beam_rest_length`` (l0), ``beam_stiffness`` (D_b = E S0 h / l0),
-    ``beam_bending`` (2 E I / l0 with I = h S0^3 / 12), ``beam_edge_normal`` (unit normal of the
-    shared edge at rest, from i to j: the separating axis tried first by the contact test),
-    ``beam_edge_midpoint`` (midpoint of that edge relative to c_i: the origin of the contact
-    computation).
+    End arrays (length 2 N_B, in CSR order): ``cell_beam_entry`` (``2 b + end``; end 0: the cell is
+    the beam's i, 1: its j) and ``end_geometry`` (vec4: the beam's rest vector c_j - c_i, D_b =
+    E S0 h / l0 and 2 E I / l0 with I = h S0^3 / 12), so that a cell reads its beams' constants
+    contiguously; l0 is the length of the rest vector.
 
-    Sample arrays (length K): ``sample_dt``, ``sample_substrate`` (D_s), ``sample_rate_dt``
+    Beam arrays (length N_B): ``beam_cells`` (N_B, 2), ``beam_rest_vector`` (c_j - c_i),
+    ``beam_rest_length`` (l0), ``beam_edge_normal`` (unit normal of the shared edge at rest, from
+    i to j: the separating axis tried first by the contact test), ``beam_edge_midpoint`` (midpoint
+    of that edge relative to c_i: the origin of the contact computation).
+
+    Sample arrays (length K): ``sample_cell_offset`` (K+1, first cell of each sample), ``sample_dt``, ``sample_substrate`` (D_s), ``sample_rate_dt``
     (s dt, the strain per loading step), ``sample_max_broken`` (beams broken at d_max),
     ``sample_max_load_step`` (loading steps to eps_max), ``sample_snapshot_damage`` (K, S)
     (beam counts at the snapshot damages).
@@ -155,11 +157,13 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, omega_max=None,
         parts["cell_vertex_start"].append(vstart[:-1] + vertex_offset)
         parts["vertex_local"].append(local)
         parts["beam_cells"].append(lat.beam_cells + cell_offset)
-        parts["beam_sample"].append(np.full(nb, k))
         parts["beam_rest_vector"].append(centroid[lat.beam_cells[:, 1]] - centroid[lat.beam_cells[:, 0]])
         parts["beam_rest_length"].append(lat.beam_rest_length)
-        parts["beam_stiffness"].append(lat.beam_stiffness)
-        parts["beam_bending"].append(2.0 * lat.beam_inertia / lat.beam_rest_length)
+        # per end, in CSR order: the beam's rest vector (i -> j), D_b and 2 E I / l0
+        b_of_entry = entry >> 1
+        rest = centroid[lat.beam_cells[:, 1]] - centroid[lat.beam_cells[:, 0]]
+        bending = 2.0 * lat.beam_inertia / lat.beam_rest_length
+        parts["end_geometry"].append(np.column_stack([rest[b_of_entry], lat.beam_stiffness[b_of_entry], bending[b_of_entry]]))
         parts["beam_edge_normal"].append(_edge_normals(lat))
         parts["beam_edge_midpoint"].append(lat.beam_edge.mean(axis=1) - centroid[lat.beam_cells[:, 0]])
         cell_offset += n
@@ -173,9 +177,10 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, omega_max=None,
             total = 2 * beam_offset if name == "cell_beam_start" else vertex_offset
             values = np.concatenate([values, [total]])
         np_type = np_scalar if np_type is None else np_type
-        wp_type = {"scalar": scalar, "vec2": vec2}.get(wp_type, wp_type)
+        wp_type = {"scalar": scalar, "vec2": vec2, "vec4": wp.types.vector(4, scalar)}.get(wp_type, wp_type)
         arrays[name] = (np.ascontiguousarray(values, dtype=np_type), wp_type)
 
+    arrays["sample_cell_offset"] = (np.concatenate([[0], np.cumsum([s.num_cells for s in samples])]).astype(np.int32), wp.int32)
     arrays["sample_dt"] = (np.array([s.dt for s in samples], dtype=np_scalar), scalar)
     arrays["sample_substrate"] = (np.array([s.substrate_stiffness for s in samples], dtype=np_scalar), scalar)
     arrays["sample_rate_dt"] = (np.array([params.rate * s.dt for s in samples], dtype=np_scalar), scalar)
@@ -202,11 +207,9 @@ _ARRAY_NAMES = {
     "cell_vertex_start": (np.int32, wp.int32),
     "vertex_local": (None, "vec2"),
     "beam_cells": (np.int32, wp.int32),
-    "beam_sample": (np.int32, wp.int32),
     "beam_rest_vector": (None, "vec2"),
     "beam_rest_length": (None, "scalar"),
-    "beam_stiffness": (None, "scalar"),
-    "beam_bending": (None, "scalar"),
+    "end_geometry": (None, "vec4"),
     "beam_edge_normal": (None, "vec2"),
     "beam_edge_midpoint": (None, "vec2"),
 }

@@ -1,9 +1,11 @@
 """Solver: launches the step kernels over a Model and its State.
 
-One step is predict -> reset_count -> beam_forces -> contact_forces -> correct ->
-check_breaking -> advance_samples -> capture_snapshots (see ``shrinkwarp.kernels.step``).
-Launch commands are recorded once; on CUDA a chunk of ``chunk_steps`` steps is captured as one
-graph and replayed, and the host looks at the per-sample counters only between chunks.
+One step is reset_count -> beam_pass -> contact_forces -> step_cells -> advance_samples
+(see ``shrinkwarp.kernels.step``). Each ``simulate`` call first derives the solver's scratch
+(positions of every cell, corrected and predicted, and the per-end intact flags) from the State,
+then alternates between two position buffers. Launch commands are recorded once; on CUDA a chunk
+of ``chunk_steps`` steps is captured as one graph and replayed, and the host looks at the
+per-sample counters only between chunks.
 """
 
 from __future__ import annotations
@@ -34,116 +36,114 @@ class Solver:
         p = model.params
         scalar = model.scalar
         device = model.device
-        self.beam_force = wp.zeros(model.num_beams, dtype=model.vec2, device=device)
-        self.beam_torque = wp.zeros(model.num_beams, dtype=model.vec2, device=device)
-        # broken beams whose cells may touch, compacted each step for the contact kernel
+        m = model
+        vec3 = wp.types.vector(3, scalar)
+        vec4 = wp.types.vector(4, scalar)
+        # scratch, derived from the State at the start of every simulate() (prime)
+        self.pos_corr = [wp.zeros(m.num_cells, dtype=vec3, device=device) for _ in range(2)]
+        self.pos_pred = [wp.zeros(m.num_cells, dtype=vec3, device=device) for _ in range(2)]
+        self.end_link = wp.zeros(max(2 * m.num_beams, 1), dtype=wp.int32, device=device)
+        self.sample_next_load = wp.zeros(m.num_samples, dtype=wp.int32, device=device)
+        # contact of broken beams: one (force on j, torque on i, torque on j) per beam
+        self.contact_result = wp.zeros(max(m.num_beams, 1), dtype=vec4, device=device)
         self.contact_count = wp.zeros(1, dtype=wp.int32, device=device)
-        self.contact_beams = wp.zeros(max(model.num_beams, 1), dtype=wp.int32, device=device)
-        self._damping = scalar(p.damping)
-        self._commands = self._record_commands(
-            contact_modulus=scalar(p.contact_modulus),
-            eps_th=scalar(p.eps_th),
-            theta_th=scalar(p.theta_th),
-            compression_breaks=int(p.compression_breaks),
-            breaking=int(p.breaking),
-        )
+        self.contact_beams = wp.zeros(max(m.num_beams, 1), dtype=wp.int32, device=device)
+        self._scalars = {
+            "damping": scalar(p.damping),
+            "contact_modulus": scalar(p.contact_modulus),
+            "eps_th": scalar(p.eps_th),
+            "theta_th": scalar(p.theta_th),
+            "compression_breaks": int(p.compression_breaks),
+            "breaking": int(p.breaking),
+            "hold_steps": int(p.hold_steps),
+        }
+        self._prime = self._record_prime()
+        self._prime_as_is = self._record_prime(predict=0)
+        self._commands = [self._record_step(parity) for parity in (0, 1)]
         self._graph = None
         self._graph_steps = 0
 
-    def _record_commands(self, *, contact_modulus, eps_th, theta_th, compression_breaks, breaking):
+    def _launch(self, kernel, dim, inputs):
+        m = self.model
+        return wp.launch(kernel, dim=dim, inputs=inputs, device=m.device, record_cmd=True)
+
+    def _record_prime(self, predict: int = 1):
         m, s, k = self.model, self.state, self.kernels
-        launch = lambda kernel, dim, inputs: wp.launch(  # noqa: E731
-            kernel, dim=dim, inputs=inputs, device=m.device, record_cmd=True
-        )
+        return [
+            self._launch(k.prime_cells, m.num_cells, [
+                m.cell_beam_start, m.cell_beam_entry, m.beam_cells, s.beam_break_step, s.gear_u, s.gear_phi,
+                predict, self.pos_corr[0], self.pos_pred[0], self.end_link,
+            ]),
+            self._launch(k.prime_samples, m.num_samples, [
+                self._scalars["hold_steps"], s.sample_step, s.sample_load_step, s.sample_last_break,
+                self.sample_next_load,
+            ]),
+        ]
+
+    def _record_step(self, parity: int) -> dict:
+        m, s, k, c = self.model, self.state, self.kernels, self._scalars
+        corr_in, pred_in = self.pos_corr[parity], self.pos_pred[parity]
+        corr_out, pred_out = self.pos_corr[1 - parity], self.pos_pred[1 - parity]
         return {
-            "predict": launch(k.predict, m.num_cells, [m.cell_sample, s.sample_active, s.gear_u, s.gear_phi]),
-            "reset_count": launch(k.reset_count, 1, [self.contact_count]),
-            "beam_forces": launch(
-                k.beam_forces,
-                m.num_beams,
-                [
-                    m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
-                    m.beam_stiffness, m.beam_bending, s.beam_break_step, m.beam_edge_normal, m.cell_radius,
-                    s.sample_active, m.sample_rate_dt, s.sample_load_step, s.gear_u, s.gear_phi,
-                    self.beam_force, self.beam_torque, self.contact_count, self.contact_beams,
-                ],
-            ),
-            "contact_forces": launch(
-                k.contact_forces,
-                m.num_beams,
-                [
-                    self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector,
-                    m.beam_rest_length, m.beam_edge_normal, m.beam_edge_midpoint, m.cell_vertex_start,
-                    m.vertex_local, s.gear_u, s.gear_phi, contact_modulus, self.beam_force, self.beam_torque,
-                ],
-            ),
-            "correct": launch(
-                k.correct,
-                m.num_cells,
-                [
-                    m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry,
-                    s.sample_active, m.sample_dt, m.sample_substrate, self.beam_force,
-                    self.beam_torque, self._damping, m.sample_u_limit, s.sample_step, s.gear_u, s.gear_phi,
-                    s.sample_diverged,
-                ],
-            ),
-            "check_breaking": launch(
-                k.check_breaking,
-                m.num_beams,
-                [
-                    m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length,
-                    s.sample_active, m.sample_rate_dt, s.sample_step, s.sample_load_step,
-                    s.gear_u, s.gear_phi, eps_th, theta_th, compression_breaks, breaking, s.sample_diverged,
-                    s.sample_last_break, s.beam_break_step, s.beam_break_value, s.beam_break_strain, s.beam_break_mode,
-                    s.sample_broken,
-                ],
-            ),
-            "advance_samples": launch(
-                k.advance_samples,
-                m.num_samples,
-                [
-                    m.sample_max_broken, m.sample_max_load_step, s.sample_broken, s.sample_active,
-                    s.sample_step, s.sample_load_step, m.sample_snapshot_damage, s.sample_snapshot_step,
-                    s.sample_diverged, s.sample_last_break, int(m.params.hold_steps),
-                ],
-            ),
-            "capture_snapshots": launch(
-                k.capture_snapshots,
-                m.num_cells,
-                [
-                    m.cell_sample, s.sample_step, s.sample_snapshot_step, s.gear_u, s.gear_phi,
-                    s.snapshot_u, s.snapshot_phi,
-                ],
-            ),
+            "reset_count": self._launch(k.reset_count, 1, [self.contact_count]),
+            "beam_pass": self._launch(k.beam_pass, m.num_beams, [
+                m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
+                m.cell_beam_start, m.cell_beam_entry, s.sample_active, m.sample_rate_dt, s.sample_step,
+                s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], c["breaking"], corr_in,
+                pred_in, self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain,
+                s.beam_break_mode, s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count,
+                self.contact_beams,
+            ]),
+            "contact_forces": self._launch(k.contact_forces, m.num_beams, [
+                self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector, m.beam_rest_length,
+                m.beam_edge_normal, m.beam_edge_midpoint, m.cell_vertex_start, m.vertex_local, pred_in,
+                c["contact_modulus"], self.contact_result,
+            ]),
+            "step_cells": self._launch(k.step_cells, m.num_cells, [
+                m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry, m.end_geometry,
+                s.sample_active, m.sample_dt, m.sample_substrate, m.sample_rate_dt, m.sample_u_limit,
+                s.sample_step, self.sample_next_load, c["damping"], pred_in, self.contact_result, self.end_link,
+                s.gear_u, s.gear_phi, corr_out, pred_out, s.sample_diverged,
+            ]),
+            "advance_samples": self._launch(k.advance_samples, m.num_samples, [
+                m.sample_max_broken, m.sample_max_load_step, m.sample_cell_offset, s.sample_broken,
+                s.sample_active, s.sample_step, s.sample_load_step, self.sample_next_load,
+                m.sample_snapshot_damage, s.sample_snapshot_step, s.sample_diverged, s.sample_last_break,
+                c["hold_steps"], corr_in, s.snapshot_u, s.snapshot_phi,
+            ]),
         }
 
-    # -- stepping ---------------------------------------------------------------------------
-
-    def step(self):
-        """One time step of every active realisation (eager launches)."""
-        for command in self._commands.values():
+    def _run(self, commands):
+        for command in commands:
             if command is not None:  # Warp records nothing for an empty launch (no beams)
                 command.launch()
 
-    def launch(self, name: str):
-        """Launch one kernel of the step by name (``predict``, ``reset_count``, ``beam_forces``,
-        ``contact_forces``, ``correct``, ``check_breaking``, ``advance_samples``,
-        ``capture_snapshots``); for tests and diagnostics."""
-        if self._commands[name] is not None:
-            self._commands[name].launch()
+    def prime(self, *, predict: bool = True):
+        """Derive the scratch (positions, intact flags, next loading step) from the State; with
+        ``predict=False`` the current state stands for the predicted one (diagnostics)."""
+        self._run(self._prime if predict else self._prime_as_is)
+
+    # -- stepping ---------------------------------------------------------------------------
+
+    def _steps(self, steps: int):
+        self.prime()
+        for n in range(steps):
+            self._run(self._commands[n % 2].values())
+
+    def step(self):
+        """One time step of every active realisation (eager launches)."""
+        self._steps(1)
 
     def simulate(self, steps: int, *, use_graph: bool | None = None):
         """Advance ``steps`` steps; on CUDA replay a captured graph of that many steps."""
         if use_graph is None:
             use_graph = self.model.device.is_cuda
         if not use_graph:
-            for _ in range(steps):
-                self.step()
+            self._steps(steps)
             return
         if self._graph is None or self._graph_steps != steps:
             with wp.ScopedCapture(device=self.model.device) as capture:
-                for _ in range(steps):
-                    self.step()
+                self._steps(steps)
             self._graph = capture.graph
             self._graph_steps = steps
         wp.capture_launch(self._graph)
@@ -222,43 +222,77 @@ class Solver:
 
     # -- diagnostics ------------------------------------------------------------------------
 
-    def beam_loads(self):
-        """Per-beam results (``beam_force``, ``beam_torque``) at the current state, contacts included."""
-        for name in ("reset_count", "beam_forces", "contact_forces"):
-            self.launch(name)
+    def _beam_pass(self, breaking: int):
+        """Prime (the state as is), then ``beam_pass`` (the breaking rule only if ``breaking``)
+        and the contacts of the broken beams, into ``contact_result``."""
+        m, s, k, c = self.model, self.state, self.kernels, self._scalars
+        self.prime(predict=False)
+        self.contact_result.zero_()
+        self.contact_count.zero_()
+        if m.num_beams == 0:
+            return
+        wp.launch(k.beam_pass, dim=m.num_beams, device=m.device, inputs=[
+            m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
+            m.cell_beam_start, m.cell_beam_entry, s.sample_active, m.sample_rate_dt, s.sample_step,
+            s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], breaking, self.pos_corr[0],
+            self.pos_pred[0], self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain,
+            s.beam_break_mode, s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count,
+            self.contact_beams,
+        ])
+        self._commands[0]["contact_forces"].launch()
 
-    def cell_loads(self):
-        """Force (N, 2) and torque (N,) on every cell at the current state, as ``correct`` sees them.
+    def check_breaking(self):
+        """Apply the breaking rule of a step to the current state alone (at its own strain, load
+        step ``sample_load_step``), recording breaks at step ``sample_step``; for tests."""
+        self._beam_pass(1)
 
-        The state is taken as the predicted one; beams use l at load step ``sample_load_step + 1``.
+    def loads(self):
+        """The loads ``step_cells`` would apply if the current state were the predicted one.
+
+        Beams act at l of load step ``sample_load_step + 1`` (the next step's, unless the
+        shrinkage is held); no breaking. Returns float64 host arrays: per cell the force (N, 2)
+        and torque (N,) of beams, contacts, substrate and damping, and per beam (N_B, 4) the force
+        on its cell j (on i: minus it) and the torques on i and j.
         """
-        m, s, k = self.model, self.state, self.kernels
-        self.beam_loads()
+        m, s, k, c = self.model, self.state, self.kernels, self._scalars
+        self._beam_pass(0)
         force = wp.zeros(m.num_cells, dtype=m.vec2, device=m.device)
         torque = wp.zeros(m.num_cells, dtype=m.scalar, device=m.device)
+        beam = wp.zeros_like(self.contact_result)
         wp.launch(
             k.cell_loads,
             dim=m.num_cells,
             inputs=[
-                m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry,
-                m.sample_dt, m.sample_substrate, self.beam_force, self.beam_torque, self._damping,
-                s.gear_u, s.gear_phi, force, torque,
+                m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry, m.end_geometry,
+                m.sample_dt, m.sample_substrate, m.sample_rate_dt, self.sample_next_load, c["damping"],
+                self.pos_pred[0], self.contact_result, self.end_link, s.gear_u, s.gear_phi, beam, force, torque,
             ],
             device=m.device,
         )
-        return force.numpy().astype(np.float64), torque.numpy().astype(np.float64)
+        as64 = lambda a: a.numpy().astype(np.float64)  # noqa: E731
+        return as64(force), as64(torque), as64(beam)[: m.num_beams]
+
+    def beam_loads(self):
+        """Per-beam loads at the current state: (force on cell j (N_B, 2), torques on (i, j) (N_B, 2))."""
+        beam = self.loads()[2]
+        return beam[:, :2], beam[:, 2:]
+
+    def cell_loads(self):
+        """Force (N, 2) and torque (N,) on every cell at the current state, as ``step_cells`` sees them."""
+        force, torque, _ = self.loads()
+        return force, torque
 
     def beam_energies(self) -> np.ndarray:
         """Elastic energy of every intact beam at the current state (float64 host array)."""
         m, s = self.model, self.state
+        self.prime(predict=False)
         energy = wp.zeros(m.num_beams, dtype=m.scalar, device=m.device)
         wp.launch(
             self.kernels.beam_energy,
-            dim=m.num_beams,
+            dim=m.num_cells,
             inputs=[
-                m.beam_cells, m.beam_sample, m.beam_rest_vector, m.beam_rest_length, m.beam_stiffness,
-                m.beam_bending, s.beam_break_step, m.sample_rate_dt, s.sample_load_step, s.gear_u,
-                s.gear_phi, energy,
+                m.cell_sample, m.cell_beam_start, m.cell_beam_entry, m.end_geometry, self.end_link,
+                m.sample_rate_dt, s.sample_load_step, self.pos_corr[0], energy,
             ],
             device=m.device,
         )

@@ -30,7 +30,7 @@ def _load_kernels():
 
     for device in DEVICES:
         for kernels in STEP_KERNELS.values():
-            kernels.predict.module.load(wp.get_device(device))
+            kernels.step_cells.module.load(wp.get_device(device))
 
 
 @pytest.fixture(params=DEVICES)

@@ -8,20 +8,23 @@ from helpers import beam_vectors, make_solver, set_state, strain_at
 EPS_TH, THETA_TH = 0.01, 0.05
 
 
-def _broken_after(solver, u, phi, load_step=0):
+LOAD_STEP = 10  # the state is checked at its own shrinkage, that of this load step
+
+
+def _broken_after(solver, u, phi, load_step=LOAD_STEP):
     set_state(solver, u, phi, load_step=load_step)
     solver.state.beam_break_step.fill_(-1)
     solver.state.sample_broken.zero_()
-    solver.launch("check_breaking")
+    solver.check_breaking()
     return solver.state.beam_break_step.numpy() >= 0, solver.state.beam_break_mode.numpy()
 
 
 def _uniform(solver, beam_strain, theta):
-    """Uniform dilation giving every beam the strain ``beam_strain`` at load step 0 (+1 in the kernel),
+    """Uniform dilation giving every beam the strain ``beam_strain`` at load step LOAD_STEP,
     plus a uniform rotation theta of every cell (so Theta_i = Theta_j = theta, no chord rotation)."""
     m = solver.model
     _, centroid, *_ = beam_vectors(solver)
-    eps_s = strain_at(solver, 1)
+    eps_s = strain_at(solver, LOAD_STEP)
     alpha = (1 + beam_strain) * (1 - eps_s) - 1  # L = l0 (1 + alpha) = l (1 + strain)
     return alpha * centroid, np.full(m.num_cells, theta)
 
@@ -68,11 +71,11 @@ def test_compression_never_breaks(device):
 
 def test_broken_beams_are_counted_and_never_heal(solver):
     u, phi = _uniform(solver, 1.5 * EPS_TH, 0.0)
-    set_state(solver, u, phi)
-    solver.launch("check_breaking")
+    set_state(solver, u, phi, load_step=LOAD_STEP)
+    solver.check_breaking()
     nb = solver.model.num_beams
     assert solver.state.sample_broken.numpy()[0] == nb
-    set_state(solver, 0 * u, phi)  # relaxed again
-    solver.launch("check_breaking")
+    set_state(solver, 0 * u, phi, load_step=LOAD_STEP)  # relaxed again
+    solver.check_breaking()
     assert np.all(solver.state.beam_break_step.numpy() >= 0)
     assert solver.state.sample_broken.numpy()[0] == nb

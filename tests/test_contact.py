@@ -15,13 +15,13 @@ def _contact_setup(device, precision, push):
     solver.state.beam_break_step.assign(np.zeros(nb, dtype=np.int32))  # every beam broken
     u = np.zeros((n, 2))
     phi = np.zeros(n)
-    b = int(np.argmax(m.host["beam_stiffness"][0]))  # a beam with a long shared edge
+    b = int(np.argmax(m.lattices[0].beam_stiffness))  # a beam with a long shared edge
     i, j = cells[b]
     u[j] = -push * r0[b] / l0[b] + np.array([0.013, -0.007]) * push / 0.05
     phi[j] = 0.02 * push / 0.05
     set_state(solver, u, phi)
-    solver.beam_loads()
-    return solver, b, i, j, u, phi, centroid, l0
+    force, torque = solver.beam_loads()
+    return solver, b, i, j, u, phi, centroid, l0, force, torque
 
 
 def _polygon(solver, k, centroid, u, phi):
@@ -32,9 +32,8 @@ def _polygon(solver, k, centroid, u, phi):
 
 @pytest.mark.parametrize("push", [0.02, 0.05, 0.1])
 def test_contact_matches_reference(device, push):
-    solver, b, i, j, u, phi, centroid, l0 = _contact_setup(device, "float64", push)
-    force = solver.beam_force.numpy()[b]
-    torque = solver.beam_torque.numpy()[b]
+    solver, b, i, j, u, phi, centroid, l0, forces, torques = _contact_setup(device, "float64", push)
+    force, torque = forces[b], torques[b]
     pi, pj = _polygon(solver, i, centroid, u, phi), _polygon(solver, j, centroid, u, phi)
     ref_f, ref_ti, ref_tj = reference.contact_force(pi, pj, centroid[i] + u[i], centroid[j] + u[j], l0[b])
     area, _, crossings = reference.polygon_overlap(pi, pj)
@@ -49,20 +48,19 @@ def test_contact_matches_reference(device, push):
 
 
 def test_contact_float32_close_to_float64():
-    s64, b, *_ = _contact_setup("cpu", "float64", 0.05)
-    s32, *_ = _contact_setup("cpu", "float32", 0.05)
-    f64, f32 = s64.beam_force.numpy()[b], s32.beam_force.numpy()[b].astype(np.float64)
+    s64, b, *_, f64, _ = _contact_setup("cpu", "float64", 0.05)
+    *_, f32, _ = _contact_setup("cpu", "float32", 0.05)
+    f64, f32 = f64[b], f32[b]
     np.testing.assert_allclose(f32, f64, rtol=2e-4)
 
 
 def test_no_contact_without_overlap(device):
-    solver, b, *_ = _contact_setup(device, "float64", -0.05)  # pulled apart
-    assert np.all(solver.beam_force.numpy()[b] == 0)
-    assert np.all(solver.beam_torque.numpy()[b] == 0)
+    solver, b, *_, force, torque = _contact_setup(device, "float64", -0.05)  # pulled apart
+    assert np.all(force[b] == 0)
+    assert np.all(torque[b] == 0)
     # cells at rest only touch along their shared edges: no force anywhere
     set_state(solver, np.zeros((solver.model.num_cells, 2)), np.zeros(solver.model.num_cells))
-    solver.beam_loads()
-    assert np.abs(solver.beam_force.numpy()).max() < 1e-12
+    assert np.abs(solver.beam_loads()[0]).max() < 1e-12
 
 
 def test_float32_thin_overlaps():
@@ -79,8 +77,7 @@ def test_float32_thin_overlaps():
         solver.state.beam_break_step.assign(np.zeros(m.num_beams, dtype=np.int32))
         rng = np.random.default_rng(5)
         set_state(solver, rng.normal(scale=3e-3, size=(m.num_cells, 2)), rng.normal(scale=1e-3, size=m.num_cells))
-        solver.beam_loads()
-        forces[precision] = solver.beam_force.numpy().astype(np.float64)
+        forces[precision] = solver.beam_loads()[0]
     magnitude = np.linalg.norm(forces["float64"], axis=1)
     error = np.linalg.norm(forces["float32"] - forces["float64"], axis=1)
     touching = magnitude > 1e-5

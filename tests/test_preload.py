@@ -12,8 +12,8 @@ def test_preloaded_state_is_in_equilibrium_and_breaks_soon_after():
     solver = make_solver(6.0, rate=1e-4, damping=0.0, preload=0.95, precision="float64")
     pre = apply_preload(solver)
     force, torque = solver.cell_loads()  # at l(t + dt): the load of one more loading step
-    lattice, info = solver.model.lattices[0], solver.model.samples[0]
-    scale = np.abs(solver.beam_force.numpy()).max()
+    info = solver.model.samples[0]
+    scale = np.abs(solver.beam_loads()[0]).max()
     assert scale > 1e-4
     # one loading step adds force ~ D_b l0 s dt; everything else balances
     assert np.abs(force).max() < 0.02 * scale
