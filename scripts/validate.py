@@ -73,6 +73,16 @@ def studies(adhesions=(1e-3, 0.08, 5.0)) -> dict[str, list[Case]]:
         out["protocol"].append(
             Case(f"a{_adh(a)}_rate1e-04_hold1000_preload0p9",
                  base(a, rate=1e-4, hold_steps=1000, preload=0.9), r.name))
+    # how d_c depends on the breaking thresholds and the disorder (issue 6 item 4), each varied
+    # alone around the defaults, at D_s/<D_b> = 0.08 with the fast protocol (rate 1e-4, hold 1000)
+    fast = dict(rate=1e-4, hold_steps=1000)
+    centre = Case("a0p08_rate1e-04_hold1000", base(0.08, **fast))
+    out["sensitivity"] = [centre] + [
+        Case(f"a0p08_rate1e-04_hold1000_{name}{_adh(value)}", base(0.08, **fast, **{key: value}), centre.name)
+        for name, key, values in (("epsth", "eps_th", (0.005, 0.02)), ("thetath", "theta_th", (0.025, 0.1)),
+                                  ("delta", "delta", (0.3, 0.7)))
+        for value in values
+    ]
     return out
 
 
