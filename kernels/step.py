@@ -6,16 +6,17 @@ active flag). The Gear state in ``gear_u`` / ``gear_phi`` is the corrected state
 
 One step S -> S + 1 is a pass over the beams, the contacts of broken beams, a pass over the cells:
 
-    reset_count -> beam_pass -> contact_forces -> step_cells -> advance_samples
+    reset_count -> beam_pass -> contact_forces -> take_snapshots -> step_cells -> advance_samples
 
 ``beam_pass`` applies the breaking rule to the corrected state c_S of every intact beam (MODEL.md
 4) and lists the broken beams whose cells may touch at the predicted state p_{S+1};
 ``contact_forces`` computes their contacts. ``step_cells`` does, for its cell c, everything else:
 it walks c's incident beams (a per-cell CSR of beam "ends", each holding the beam's rest vector
 and stiffnesses and a link to the neighbour), evaluates the beam loads at p_{S+1}, adds substrate
-and damping, applies the Gear corrector and computes the next predicted position. Positions
-(corrected and predicted, of every cell) are double buffered: a pass reads the buffer written by
-the previous one and writes the other, so it never reads what it writes.
+and damping, applies the Gear corrector and computes the next predicted position. The predicted
+positions of every cell are double buffered: a pass reads the buffer written by the previous one
+and writes the other, so it never reads what it writes; the corrected state that ``beam_pass``
+checks is the Gear values themselves, which ``step_cells`` reads only for its own cell.
 
 Both ends of an intact beam evaluate its elastic load, in the beam's own orientation (i -> j) and
 from the same bits, so they add exactly opposite forces; each end adds its result to its own cell
@@ -86,7 +87,6 @@ def make_step_kernels(scalar):
         b: int,
         beam_cells: wp.array2d(dtype=int),
         beam_rest_vector: wp.array(dtype=vec2),
-        beam_rest_length: wp.array(dtype=scalar),
         beam_edge_normal: wp.array(dtype=vec2),
         beam_edge_midpoint: wp.array(dtype=vec2),
         cell_vertex_start: wp.array(dtype=int),
@@ -106,13 +106,14 @@ def make_step_kernels(scalar):
         pj = pos[j]
         midpoint = beam_edge_midpoint[b]
         x_i = vec2(pi[0], pi[1]) - midpoint
-        x_j = beam_rest_vector[b] + vec2(pj[0], pj[1]) - midpoint
+        r0 = beam_rest_vector[b]
+        x_j = r0 + vec2(pj[0], pj[1]) - midpoint
         start_i = cell_vertex_start[i]
         start_j = cell_vertex_start[j]
         f, ti, tj = contact_force(
             vertex_local, start_i, cell_vertex_start[i + 1] - start_i, x_i, pi[2],
             start_j, cell_vertex_start[j + 1] - start_j, x_j, pj[2],
-            beam_rest_length[b], contact_modulus, beam_edge_normal[b],
+            wp.length(r0), contact_modulus, beam_edge_normal[b],
         )
         return vec4(f[0], f[1], ti, tj)
 
@@ -184,11 +185,10 @@ def make_step_kernels(scalar):
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
         predict: int,
-        pos_corr: wp.array(dtype=vec3),
         pos_pred: wp.array(dtype=vec3),
         end_link: wp.array(dtype=int),
     ):
-        """Derive the solver's scratch from the State: positions (corrected, predicted) and links.
+        """Derive the solver's scratch from the State: predicted positions and per-end links.
 
         With ``predict`` 0 the state itself stands for the predicted one (diagnostics).
         """
@@ -198,7 +198,6 @@ def make_step_kernels(scalar):
         if predict != 0:
             u = predict_value(gear_u[0, c], gear_u[1, c], gear_u[2, c], gear_u[3, c], gear_u[4, c], gear_u[5, c])
             phi = predict_value(gear_phi[0, c], gear_phi[1, c], gear_phi[2, c], gear_phi[3, c], gear_phi[4, c], gear_phi[5, c])
-        pos_corr[c] = vec3(gear_u[0, c][0], gear_u[0, c][1], gear_phi[0, c])
         pos_pred[c] = vec3(u[0], u[1], phi)
         for e in range(cell_beam_start[c], cell_beam_start[c + 1]):
             entry = cell_beam_entry[e]
@@ -239,7 +238,8 @@ def make_step_kernels(scalar):
         theta_th: scalar,
         compression_breaks: int,
         breaking: int,
-        pos_corr: wp.array(dtype=vec3),
+        gear_u: wp.array2d(dtype=vec2),
+        gear_phi: wp.array2d(dtype=scalar),
         pos_pred: wp.array(dtype=vec3),
         end_link: wp.array(dtype=int),
         beam_break_step: wp.array(dtype=int),
@@ -254,7 +254,8 @@ def make_step_kernels(scalar):
     ):
         """Per beam: the breaking rule at the corrected state c_S, then, if broken, the contact test.
 
-        An intact beam is checked at the corrected positions and the shrinkage of step S (MODEL.md
+        An intact beam is checked at the corrected state (Gear values 0, which ``step_cells`` of
+        this step will overwrite but neither reads for other cells) and the shrinkage of step S (MODEL.md
         4); if it breaks, its step, value, strain and dominant term are recorded and both of its
         ends are marked broken, so that ``step_cells`` gives it contact instead of elasticity from
         this step on. A broken beam is then tested at the predicted state: at rest the shared edge
@@ -272,12 +273,10 @@ def make_step_kernels(scalar):
         if beam_break_step[b] < 0:
             if breaking == 0:
                 return
-            pi = pos_corr[i]
-            pj = pos_corr[j]
             r0 = beam_rest_vector[b]
             strain = sample_rate_dt[k] * scalar(sample_load_step[k])
             stretch, bend = breaking_terms(
-                r0, wp.length(r0), vec2(pj[0] - pi[0], pj[1] - pi[1]), pi[2], pj[2], strain,
+                r0, wp.length(r0), gear_u[0, j] - gear_u[0, i], gear_phi[0, i], gear_phi[0, j], strain,
                 eps_th, theta_th, compression_breaks,
             )
             value = stretch + bend
@@ -308,7 +307,6 @@ def make_step_kernels(scalar):
         contact_beams: wp.array(dtype=int),
         beam_cells: wp.array2d(dtype=int),
         beam_rest_vector: wp.array(dtype=vec2),
-        beam_rest_length: wp.array(dtype=scalar),
         beam_edge_normal: wp.array(dtype=vec2),
         beam_edge_midpoint: wp.array(dtype=vec2),
         cell_vertex_start: wp.array(dtype=int),
@@ -327,7 +325,7 @@ def make_step_kernels(scalar):
             return
         b = contact_beams[t]
         contact_result[b] = beam_contact(
-            b, beam_cells, beam_rest_vector, beam_rest_length, beam_edge_normal, beam_edge_midpoint,
+            b, beam_cells, beam_rest_vector, beam_edge_normal, beam_edge_midpoint,
             cell_vertex_start, vertex_local, pos_pred, contact_modulus,
         )
 
@@ -352,7 +350,6 @@ def make_step_kernels(scalar):
         end_link: wp.array(dtype=int),
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
-        pos_corr_out: wp.array(dtype=vec3),
         pos_pred_out: wp.array(dtype=vec3),
         sample_diverged: wp.array(dtype=int),
     ):
@@ -432,58 +429,67 @@ def make_step_kernels(scalar):
         gear_phi[4, c] = m4
         gear_phi[5, c] = m5
         next_u = predict_value(n0, n1, n2, n3, n4, n5)
-        pos_corr_out[c] = vec3(n0[0], n0[1], m0)
         pos_pred_out[c] = vec3(next_u[0], next_u[1], predict_value(m0, m1, m2, m3, m4, m5))
         # written as "not within" so that NaN, which fails every comparison, is caught too
         if not (wp.length(n0) <= sample_u_limit[k] and wp.abs(m0) <= scalar(1.0)):
             wp.atomic_max(sample_diverged, k, sample_step[k] + 1)
 
     @wp.kernel
+    def take_snapshots(
+        sample_cell_offset: wp.array(dtype=int),
+        sample_active: wp.array(dtype=int),
+        sample_step: wp.array(dtype=int),
+        sample_broken: wp.array(dtype=int),
+        sample_snapshot_damage: wp.array2d(dtype=int),
+        sample_snapshot_step: wp.array2d(dtype=int),
+        gear_u: wp.array2d(dtype=vec2),
+        gear_phi: wp.array2d(dtype=scalar),
+        snapshot_u: wp.array2d(dtype=vec2),
+        snapshot_phi: wp.array2d(dtype=scalar),
+    ):
+        """Per sample, between ``beam_pass`` and ``step_cells``: a snapshot whose beam count the
+        breaks of c_S reached is copied from c_S, so that the saved displacements and the intact
+        mask belong to the same state (a loop over the sample's cells, twice a run)."""
+        k = wp.tid()
+        if sample_active[k] == 0:
+            return
+        broken = sample_broken[k]
+        for s in range(sample_snapshot_damage.shape[1]):
+            if sample_snapshot_step[k, s] < 0 and broken >= sample_snapshot_damage[k, s]:
+                sample_snapshot_step[k, s] = sample_step[k]
+                for c in range(sample_cell_offset[k], sample_cell_offset[k + 1]):
+                    snapshot_u[s, c] = gear_u[0, c]
+                    snapshot_phi[s, c] = gear_phi[0, c]
+
+    @wp.kernel
     def advance_samples(
         sample_max_broken: wp.array(dtype=int),
         sample_max_load_step: wp.array(dtype=int),
-        sample_cell_start: wp.array(dtype=int),
         sample_broken: wp.array(dtype=int),
         sample_active: wp.array(dtype=int),
         sample_step: wp.array(dtype=int),
         sample_load_step: wp.array(dtype=int),
         sample_next_load: wp.array(dtype=int),
-        sample_snapshot_damage: wp.array2d(dtype=int),
-        sample_snapshot_step: wp.array2d(dtype=int),
         sample_diverged: wp.array(dtype=int),
         sample_last_break: wp.array(dtype=int),
         hold_steps: int,
-        pos_corr_checked: wp.array(dtype=vec3),
-        snapshot_u: wp.array2d(dtype=vec2),
-        snapshot_phi: wp.array2d(dtype=scalar),
     ):
-        """Per sample, after ``step_cells``: count the step, take due snapshots, choose the next
-        loading step, stop at d_max / eps_max or on divergence.
+        """Per sample, after ``step_cells``: count the step, choose the next loading step, stop at
+        d_max / eps_max or on divergence.
 
-        The breaks found in this pass belong to the state c_S that ``step_cells`` checked
-        (``pos_corr_checked``); a snapshot whose beam count they reached is copied from it, so
-        the saved displacements and the intact mask are of the same state. With ``hold_steps > 0``
-        the shrinkage is held while a beam broke within the last ``hold_steps`` steps, so that an
-        avalanche runs at fixed l (MODEL.md 5); the breaks of c_S decide from step S + 2 on.
+        With ``hold_steps > 0`` the shrinkage is held while a beam broke within the last
+        ``hold_steps`` steps, so that an avalanche runs at fixed l (MODEL.md 5); the breaks of
+        c_S (found by this step's ``beam_pass``) decide from step S + 2 on.
         """
         k = wp.tid()
         if sample_active[k] == 0:
             return
-        checked = sample_step[k]
-        broken = sample_broken[k]
-        for s in range(sample_snapshot_damage.shape[1]):
-            if sample_snapshot_step[k, s] < 0 and broken >= sample_snapshot_damage[k, s]:
-                sample_snapshot_step[k, s] = checked
-                for c in range(sample_cell_start[k], sample_cell_start[k + 1]):  # twice a run
-                    p = pos_corr_checked[c]
-                    snapshot_u[s, c] = vec2(p[0], p[1])
-                    snapshot_phi[s, c] = p[2]
-        step = checked + 1
+        step = sample_step[k] + 1
         sample_step[k] = step
         load = sample_next_load[k]
         sample_load_step[k] = load
         sample_next_load[k] = load + wp.where(held(hold_steps, step + 1, sample_last_break[k]), 0, 1)
-        if broken >= sample_max_broken[k] or load >= sample_max_load_step[k] or sample_diverged[k] >= 0:
+        if sample_broken[k] >= sample_max_broken[k] or load >= sample_max_load_step[k] or sample_diverged[k] >= 0:
             sample_active[k] = 0
 
     @wp.kernel
@@ -531,21 +537,24 @@ def make_step_kernels(scalar):
         end_link: wp.array(dtype=int),
         sample_rate_dt: wp.array(dtype=scalar),
         sample_load_step: wp.array(dtype=int),
-        pos_corr: wp.array(dtype=vec3),
+        gear_u: wp.array2d(dtype=vec2),
+        gear_phi: wp.array2d(dtype=scalar),
         energy: wp.array(dtype=scalar),
     ):
         """Elastic energy U_b of every intact beam at the corrected state (diagnostics; the i end
         writes it; broken beams keep the zero they were given)."""
         c = wp.tid()
         strain = sample_rate_dt[cell_sample[c]] * scalar(sample_load_step[cell_sample[c]])
-        own = pos_corr[c]
         for e in range(cell_beam_start[c], cell_beam_start[c + 1]):
             link = end_link[e]
             if link >= 0 and (link & 1) == 0:
                 geo = end_geometry[e]
                 r0 = vec2(geo[0], geo[1])
                 l0 = wp.length(r0)
-                du, phi_i, phi_j = oriented(own, pos_corr[link >> 1], 0)
+                other = link >> 1
+                du = gear_u[0, other] - gear_u[0, c]
+                phi_i = gear_phi[0, c]
+                phi_j = gear_phi[0, other]
                 r, length, extension, theta_i, theta_j = beam_geometry(r0, l0, du, phi_i, phi_j)
                 stretch = extension + l0 * strain
                 energy[cell_beam_entry[e] >> 1] = scalar(0.5) * geo[2] * stretch * stretch + geo[3] * (
@@ -557,6 +566,7 @@ def make_step_kernels(scalar):
         prime_samples=prime_samples,
         reset_count=reset_count,
         beam_pass=beam_pass,
+        take_snapshots=take_snapshots,
         contact_forces=contact_forces,
         step_cells=step_cells,
         advance_samples=advance_samples,

@@ -51,8 +51,8 @@ class Model:
     E S0 h / l0 and 2 E I / l0 with I = h S0^3 / 12), so that a cell reads its beams' constants
     contiguously; l0 is the length of the rest vector.
 
-    Beam arrays (length N_B): ``beam_cells`` (N_B, 2), ``beam_rest_vector`` (c_j - c_i),
-    ``beam_rest_length`` (l0), ``beam_edge_normal`` (unit normal of the shared edge at rest, from
+    Beam arrays (length N_B): ``beam_cells`` (N_B, 2), ``beam_rest_vector`` (c_j - c_i, whose
+    length is l0), ``beam_edge_normal`` (unit normal of the shared edge at rest, from
     i to j: the separating axis tried first by the contact test), ``beam_edge_midpoint`` (midpoint
     of that edge relative to c_i: the origin of the contact computation).
 
@@ -158,7 +158,6 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, omega_max=None,
         parts["vertex_local"].append(local)
         parts["beam_cells"].append(lat.beam_cells + cell_offset)
         parts["beam_rest_vector"].append(centroid[lat.beam_cells[:, 1]] - centroid[lat.beam_cells[:, 0]])
-        parts["beam_rest_length"].append(lat.beam_rest_length)
         # per end, in CSR order: the beam's rest vector (i -> j), D_b and 2 E I / l0
         b_of_entry = entry >> 1
         rest = centroid[lat.beam_cells[:, 1]] - centroid[lat.beam_cells[:, 0]]
@@ -208,7 +207,6 @@ _ARRAY_NAMES = {
     "vertex_local": (None, "vec2"),
     "beam_cells": (np.int32, wp.int32),
     "beam_rest_vector": (None, "vec2"),
-    "beam_rest_length": (None, "scalar"),
     "end_geometry": (None, "vec4"),
     "beam_edge_normal": (None, "vec2"),
     "beam_edge_midpoint": (None, "vec2"),

@@ -1,9 +1,10 @@
 """Solver: launches the step kernels over a Model and its State.
 
-One step is reset_count -> beam_pass -> contact_forces -> step_cells -> advance_samples
+One step is reset_count -> beam_pass -> contact_forces -> take_snapshots -> step_cells ->
+advance_samples
 (see ``shrinkwarp.kernels.step``). Each ``simulate`` call first derives the solver's scratch
-(positions of every cell, corrected and predicted, and the per-end intact flags) from the State,
-then alternates between two position buffers. Launch commands are recorded once; on CUDA a chunk
+(predicted positions of every cell, per-end intact flags, next loading step) from the State, then
+alternates between two buffers of predicted positions. Launch commands are recorded once; on CUDA a chunk
 of ``chunk_steps`` steps is captured as one graph and replayed, and the host looks at the
 per-sample counters only between chunks.
 """
@@ -40,7 +41,6 @@ class Solver:
         vec3 = wp.types.vector(3, scalar)
         vec4 = wp.types.vector(4, scalar)
         # scratch, derived from the State at the start of every simulate() (prime)
-        self.pos_corr = [wp.zeros(m.num_cells, dtype=vec3, device=device) for _ in range(2)]
         self.pos_pred = [wp.zeros(m.num_cells, dtype=vec3, device=device) for _ in range(2)]
         self.end_link = wp.zeros(max(2 * m.num_beams, 1), dtype=wp.int32, device=device)
         self.sample_next_load = wp.zeros(m.num_samples, dtype=wp.int32, device=device)
@@ -72,7 +72,7 @@ class Solver:
         return [
             self._launch(k.prime_cells, m.num_cells, [
                 m.cell_beam_start, m.cell_beam_entry, m.beam_cells, s.beam_break_step, s.gear_u, s.gear_phi,
-                predict, self.pos_corr[0], self.pos_pred[0], self.end_link,
+                predict, self.pos_pred[0], self.end_link,
             ]),
             self._launch(k.prime_samples, m.num_samples, [
                 self._scalars["hold_steps"], s.sample_step, s.sample_load_step, s.sample_last_break,
@@ -82,34 +82,35 @@ class Solver:
 
     def _record_step(self, parity: int) -> dict:
         m, s, k, c = self.model, self.state, self.kernels, self._scalars
-        corr_in, pred_in = self.pos_corr[parity], self.pos_pred[parity]
-        corr_out, pred_out = self.pos_corr[1 - parity], self.pos_pred[1 - parity]
+        pred_in, pred_out = self.pos_pred[parity], self.pos_pred[1 - parity]
         return {
             "reset_count": self._launch(k.reset_count, 1, [self.contact_count]),
             "beam_pass": self._launch(k.beam_pass, m.num_beams, [
                 m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
                 m.cell_beam_start, m.cell_beam_entry, s.sample_active, m.sample_rate_dt, s.sample_step,
-                s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], c["breaking"], corr_in,
-                pred_in, self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain,
+                s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], c["breaking"], s.gear_u,
+                s.gear_phi, pred_in, self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain,
                 s.beam_break_mode, s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count,
                 self.contact_beams,
             ]),
             "contact_forces": self._launch(k.contact_forces, m.num_beams, [
-                self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector, m.beam_rest_length,
-                m.beam_edge_normal, m.beam_edge_midpoint, m.cell_vertex_start, m.vertex_local, pred_in,
+                self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.beam_edge_midpoint, m.cell_vertex_start, m.vertex_local, pred_in,
                 c["contact_modulus"], self.contact_result,
+            ]),
+            "take_snapshots": self._launch(k.take_snapshots, m.num_samples, [
+                m.sample_cell_offset, s.sample_active, s.sample_step, s.sample_broken, m.sample_snapshot_damage,
+                s.sample_snapshot_step, s.gear_u, s.gear_phi, s.snapshot_u, s.snapshot_phi,
             ]),
             "step_cells": self._launch(k.step_cells, m.num_cells, [
                 m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry, m.end_geometry,
                 s.sample_active, m.sample_dt, m.sample_substrate, m.sample_rate_dt, m.sample_u_limit,
                 s.sample_step, self.sample_next_load, c["damping"], pred_in, self.contact_result, self.end_link,
-                s.gear_u, s.gear_phi, corr_out, pred_out, s.sample_diverged,
+                s.gear_u, s.gear_phi, pred_out, s.sample_diverged,
             ]),
             "advance_samples": self._launch(k.advance_samples, m.num_samples, [
-                m.sample_max_broken, m.sample_max_load_step, m.sample_cell_offset, s.sample_broken,
-                s.sample_active, s.sample_step, s.sample_load_step, self.sample_next_load,
-                m.sample_snapshot_damage, s.sample_snapshot_step, s.sample_diverged, s.sample_last_break,
-                c["hold_steps"], corr_in, s.snapshot_u, s.snapshot_phi,
+                m.sample_max_broken, m.sample_max_load_step, s.sample_broken, s.sample_active, s.sample_step,
+                s.sample_load_step, self.sample_next_load, s.sample_diverged, s.sample_last_break,
+                c["hold_steps"],
             ]),
         }
 
@@ -234,7 +235,7 @@ class Solver:
         wp.launch(k.beam_pass, dim=m.num_beams, device=m.device, inputs=[
             m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
             m.cell_beam_start, m.cell_beam_entry, s.sample_active, m.sample_rate_dt, s.sample_step,
-            s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], breaking, self.pos_corr[0],
+            s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], breaking, s.gear_u, s.gear_phi,
             self.pos_pred[0], self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain,
             s.beam_break_mode, s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count,
             self.contact_beams,
@@ -292,7 +293,7 @@ class Solver:
             dim=m.num_cells,
             inputs=[
                 m.cell_sample, m.cell_beam_start, m.cell_beam_entry, m.end_geometry, self.end_link,
-                m.sample_rate_dt, s.sample_load_step, self.pos_corr[0], energy,
+                m.sample_rate_dt, s.sample_load_step, s.gear_u, s.gear_phi, energy,
             ],
             device=m.device,
         )
