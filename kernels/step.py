@@ -6,11 +6,13 @@ active flag). The Gear state in ``gear_u`` / ``gear_phi`` is the corrected state
 
 One step S -> S + 1 is a pass over the beams, the contacts of broken beams, a pass over the cells:
 
-    reset_count -> beam_pass -> contact_forces -> take_snapshots -> step_cells -> advance_samples
+    reset_count -> beam_pass -> contact_forces -> sample_pass -> step_cells -> advance_samples
 
 ``beam_pass`` applies the breaking rule to the corrected state c_S of every intact beam (MODEL.md
 4) and lists the broken beams whose cells may touch at the predicted state p_{S+1};
-``contact_forces`` computes their contacts. ``step_cells`` does, for its cell c, everything else:
+``contact_forces`` computes their contacts; ``sample_pass`` takes snapshots of c_S, stops the
+samples whose c_S reached d_max or eps_max and chooses the next loading step (hold protocol).
+``step_cells`` does, for its cell c, everything else:
 it walks c's incident beams (a per-cell CSR of beam "ends", each holding the beam's rest vector
 and stiffnesses and a link to the neighbour), evaluates the beam loads at p_{S+1}, adds substrate
 and damping, applies the Gear corrector and computes the next predicted position. The predicted
@@ -78,9 +80,13 @@ def make_step_kernels(scalar):
     contact_force = make_contact_funcs(scalar)
 
     @wp.func
-    def held(hold_steps: int, step: int, last_break: int):
-        """Whether the shrinkage is held at ``step``: a beam broke within the last ``hold_steps``."""
-        return hold_steps > 0 and last_break >= 0 and step - last_break < hold_steps
+    def next_load(hold_steps: int, step: int, load_step: int, last_break: int):
+        """Loading step of the forces that take state ``step`` to ``step + 1``: one more than the
+        state's own, unless the shrinkage is held because a beam broke in one of the last
+        ``hold_steps`` states (then the ``hold_steps`` states after a break keep its shrinkage)."""
+        if hold_steps > 0 and last_break >= 0 and step - last_break < hold_steps:
+            return load_step
+        return load_step + 1
 
     @wp.func
     def beam_contact(
@@ -173,7 +179,7 @@ def make_step_kernels(scalar):
                end_link: wp.array(dtype=int)):
         """Mark beam b broken in cell c's row of ends (a short search; once per beam and end)."""
         for e in range(cell_beam_start[c], cell_beam_start[c + 1]):
-            if cell_beam_entry[e] >> 1 == b and end_link[e] >= 0:
+            if cell_beam_entry[e] >> 1 == b:
                 end_link[e] = -end_link[e] - 1
 
     @wp.kernel
@@ -215,7 +221,7 @@ def make_step_kernels(scalar):
     ):
         """The loading step of the next step's forces: one more, unless the shrinkage is held."""
         k = wp.tid()
-        sample_next_load[k] = sample_load_step[k] + wp.where(held(hold_steps, sample_step[k] + 1, sample_last_break[k]), 0, 1)
+        sample_next_load[k] = next_load(hold_steps, sample_step[k], sample_load_step[k], sample_last_break[k])
 
     @wp.kernel
     def reset_count(count: wp.array(dtype=int)):
@@ -313,21 +319,22 @@ def make_step_kernels(scalar):
         vertex_local: wp.array(dtype=vec2),
         pos_pred: wp.array(dtype=vec3),
         contact_modulus: scalar,
+        threads: int,
         contact_result: wp.array(dtype=vec4),
     ):
         """Contact of the listed broken beams at the predicted state, one result per beam.
 
-        Launched over all beams; threads past ``contact_count`` return at once. Each result goes
-        to its own beam's slot, so the outcome does not depend on the order of the list.
+        A fixed number of threads (the launch size is frozen in a CUDA graph, the list length is
+        not) strides through the list. Each result goes to its own beam's slot, so the outcome
+        does not depend on the order of the list.
         """
-        t = wp.tid()
-        if t >= wp.min(contact_count[0], contact_beams.shape[0]):
-            return
-        b = contact_beams[t]
-        contact_result[b] = beam_contact(
-            b, beam_cells, beam_rest_vector, beam_edge_normal, beam_edge_midpoint,
-            cell_vertex_start, vertex_local, pos_pred, contact_modulus,
-        )
+        n = wp.min(contact_count[0], contact_beams.shape[0])
+        for t in range(wp.tid(), n, threads):
+            b = contact_beams[t]
+            contact_result[b] = beam_contact(
+                b, beam_cells, beam_rest_vector, beam_edge_normal, beam_edge_midpoint,
+                cell_vertex_start, vertex_local, pos_pred, contact_modulus,
+            )
 
     @wp.kernel
     def step_cells(
@@ -348,6 +355,7 @@ def make_step_kernels(scalar):
         pos_pred_in: wp.array(dtype=vec3),
         contact_result: wp.array(dtype=vec4),
         end_link: wp.array(dtype=int),
+        no_beam_load: wp.array(dtype=vec4),
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
         pos_pred_out: wp.array(dtype=vec3),
@@ -366,7 +374,7 @@ def make_step_kernels(scalar):
             return
         force, torque = cell_beam_load(
             c, sample_rate_dt[k] * scalar(sample_next_load[k]), cell_beam_start, cell_beam_entry, end_geometry,
-            end_link, pos_pred_in, contact_result, 0, contact_result,
+            end_link, pos_pred_in, contact_result, 0, no_beam_load,
         )
         two = scalar(2.0)
         three = scalar(3.0)
@@ -435,61 +443,67 @@ def make_step_kernels(scalar):
             wp.atomic_max(sample_diverged, k, sample_step[k] + 1)
 
     @wp.kernel
-    def take_snapshots(
+    def sample_pass(
         sample_cell_offset: wp.array(dtype=int),
+        sample_max_broken: wp.array(dtype=int),
+        sample_max_load_step: wp.array(dtype=int),
         sample_active: wp.array(dtype=int),
         sample_step: wp.array(dtype=int),
+        sample_load_step: wp.array(dtype=int),
         sample_broken: wp.array(dtype=int),
+        sample_last_break: wp.array(dtype=int),
         sample_snapshot_damage: wp.array2d(dtype=int),
         sample_snapshot_step: wp.array2d(dtype=int),
+        hold_steps: int,
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
+        sample_next_load: wp.array(dtype=int),
         snapshot_u: wp.array2d(dtype=vec2),
         snapshot_phi: wp.array2d(dtype=scalar),
     ):
-        """Per sample, between ``beam_pass`` and ``step_cells``: a snapshot whose beam count the
-        breaks of c_S reached is copied from c_S, so that the saved displacements and the intact
-        mask belong to the same state (a loop over the sample's cells, twice a run)."""
+        """Per sample, between ``beam_pass`` (which found the breaks of c_S) and ``step_cells``
+        (which overwrites c_S): snapshots, the stop, and the loading step of the next forces.
+
+        A snapshot whose beam count the breaks of c_S reached is copied from c_S, so that the
+        saved displacements and the intact mask belong to the same state (a loop over the
+        sample's cells, twice a run). A sample whose checked state reached d_max or eps_max stops
+        here, with c_S as its final state. With ``hold_steps > 0`` the shrinkage is held while a
+        beam broke within the last ``hold_steps`` states, so that an avalanche runs at fixed l
+        (MODEL.md 5).
+        """
         k = wp.tid()
         if sample_active[k] == 0:
             return
+        step = sample_step[k]
         broken = sample_broken[k]
         for s in range(sample_snapshot_damage.shape[1]):
             if sample_snapshot_step[k, s] < 0 and broken >= sample_snapshot_damage[k, s]:
-                sample_snapshot_step[k, s] = sample_step[k]
+                sample_snapshot_step[k, s] = step
                 for c in range(sample_cell_offset[k], sample_cell_offset[k + 1]):
                     snapshot_u[s, c] = gear_u[0, c]
                     snapshot_phi[s, c] = gear_phi[0, c]
+        load = sample_load_step[k]
+        if broken >= sample_max_broken[k] or load >= sample_max_load_step[k]:
+            sample_active[k] = 0
+            return
+        sample_next_load[k] = next_load(hold_steps, step, load, sample_last_break[k])
 
     @wp.kernel
     def advance_samples(
-        sample_max_broken: wp.array(dtype=int),
-        sample_max_load_step: wp.array(dtype=int),
-        sample_broken: wp.array(dtype=int),
         sample_active: wp.array(dtype=int),
         sample_step: wp.array(dtype=int),
         sample_load_step: wp.array(dtype=int),
         sample_next_load: wp.array(dtype=int),
         sample_diverged: wp.array(dtype=int),
-        sample_last_break: wp.array(dtype=int),
-        hold_steps: int,
     ):
-        """Per sample, after ``step_cells``: count the step, choose the next loading step, stop at
-        d_max / eps_max or on divergence.
-
-        With ``hold_steps > 0`` the shrinkage is held while a beam broke within the last
-        ``hold_steps`` steps, so that an avalanche runs at fixed l (MODEL.md 5); the breaks of
-        c_S (found by this step's ``beam_pass``) decide from step S + 2 on.
-        """
+        """Per sample, after ``step_cells``: count the step and its loading step; a sample whose
+        new state diverged (flagged by ``step_cells``) stops with it."""
         k = wp.tid()
         if sample_active[k] == 0:
             return
-        step = sample_step[k] + 1
-        sample_step[k] = step
-        load = sample_next_load[k]
-        sample_load_step[k] = load
-        sample_next_load[k] = load + wp.where(held(hold_steps, step + 1, sample_last_break[k]), 0, 1)
-        if sample_broken[k] >= sample_max_broken[k] or load >= sample_max_load_step[k] or sample_diverged[k] >= 0:
+        sample_step[k] = sample_step[k] + 1
+        sample_load_step[k] = sample_next_load[k]
+        if sample_diverged[k] >= 0:
             sample_active[k] = 0
 
     @wp.kernel
@@ -566,7 +580,7 @@ def make_step_kernels(scalar):
         prime_samples=prime_samples,
         reset_count=reset_count,
         beam_pass=beam_pass,
-        take_snapshots=take_snapshots,
+        sample_pass=sample_pass,
         contact_forces=contact_forces,
         step_cells=step_cells,
         advance_samples=advance_samples,

@@ -30,8 +30,10 @@ def byte_model(model) -> dict:
     cell's neighbours sit a few rows away in memory and are loaded by their own threads of the
     same pass, so they are counted once, as those threads' reads (``gathers_per_access`` gives
     the extra bytes if every gather went to memory). Contact evaluation of broken beams (polygon
-    vertices, the candidate list, results) is not in the model, so it is a lower bound once beams
-    have broken.
+    vertices, the candidate list, results) is not in the model, and a broken end reads its contact
+    result instead of its geometry, so once beams have broken the model is only a rough guide.
+    Per-sample kernels and the launch latency of the six kernels of a step (a few microseconds
+    each, which matters at small sizes) move no modelled bytes.
     """
     s = np.dtype(np.float64 if model.params.precision == "float64" else np.float32).itemsize
     i4 = 4
@@ -42,6 +44,7 @@ def byte_model(model) -> dict:
         "reset_count": 0,
         "beam_pass": nb * (2 * i4 + i4 + 2 * s) + n * (i4 + vec3),
         "contact_forces": 0,
+        "sample_pass": 0,
         "step_cells": n * (2 * i4 + 2 * s + vec3 + 5 * vec3 + 6 * vec3 + vec3) + ends * (i4 + 4 * s),
         "advance_samples": 0,
     }

@@ -1,6 +1,6 @@
 """Solver: launches the step kernels over a Model and its State.
 
-One step is reset_count -> beam_pass -> contact_forces -> take_snapshots -> step_cells ->
+One step is reset_count -> beam_pass -> contact_forces -> sample_pass -> step_cells ->
 advance_samples
 (see ``shrinkwarp.kernels.step``). Each ``simulate`` call first derives the solver's scratch
 (predicted positions of every cell, per-end intact flags, next loading step) from the State, then
@@ -48,6 +48,11 @@ class Solver:
         self.contact_result = wp.zeros(max(m.num_beams, 1), dtype=vec4, device=device)
         self.contact_count = wp.zeros(1, dtype=wp.int32, device=device)
         self.contact_beams = wp.zeros(max(m.num_beams, 1), dtype=wp.int32, device=device)
+        # contact_forces strides through the list with a fixed number of threads: enough to fill
+        # a GPU, one on the CPU (where every launched thread costs a call)
+        self._contact_threads = min(max(m.num_beams, 1), 1 << 18) if device.is_cuda else 1
+        self._no_beam_load = wp.zeros(1, dtype=vec4, device=device)  # step_cells writes no per-beam loads
+        self._all_active = wp.ones(m.num_samples, dtype=wp.int32, device=device)  # diagnostics
         self._scalars = {
             "damping": scalar(p.damping),
             "contact_modulus": scalar(p.contact_modulus),
@@ -60,8 +65,7 @@ class Solver:
         self._prime = self._record_prime()
         self._prime_as_is = self._record_prime(predict=0)
         self._commands = [self._record_step(parity) for parity in (0, 1)]
-        self._graph = None
-        self._graph_steps = 0
+        self._graphs = {}  # steps -> captured CUDA graph
 
     def _launch(self, kernel, dim, inputs):
         m = self.model
@@ -93,24 +97,25 @@ class Solver:
                 s.beam_break_mode, s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count,
                 self.contact_beams,
             ]),
-            "contact_forces": self._launch(k.contact_forces, m.num_beams, [
-                self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.beam_edge_midpoint, m.cell_vertex_start, m.vertex_local, pred_in,
-                c["contact_modulus"], self.contact_result,
+            "contact_forces": self._launch(k.contact_forces, self._contact_threads if m.num_beams else 0, [
+                self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector, m.beam_edge_normal,
+                m.beam_edge_midpoint, m.cell_vertex_start, m.vertex_local, pred_in, c["contact_modulus"],
+                self._contact_threads, self.contact_result,
             ]),
-            "take_snapshots": self._launch(k.take_snapshots, m.num_samples, [
-                m.sample_cell_offset, s.sample_active, s.sample_step, s.sample_broken, m.sample_snapshot_damage,
-                s.sample_snapshot_step, s.gear_u, s.gear_phi, s.snapshot_u, s.snapshot_phi,
+            "sample_pass": self._launch(k.sample_pass, m.num_samples, [
+                m.sample_cell_offset, m.sample_max_broken, m.sample_max_load_step, s.sample_active, s.sample_step,
+                s.sample_load_step, s.sample_broken, s.sample_last_break, m.sample_snapshot_damage,
+                s.sample_snapshot_step, c["hold_steps"], s.gear_u, s.gear_phi, self.sample_next_load,
+                s.snapshot_u, s.snapshot_phi,
             ]),
             "step_cells": self._launch(k.step_cells, m.num_cells, [
                 m.cell_sample, m.cell_mass, m.cell_inertia, m.cell_beam_start, m.cell_beam_entry, m.end_geometry,
                 s.sample_active, m.sample_dt, m.sample_substrate, m.sample_rate_dt, m.sample_u_limit,
                 s.sample_step, self.sample_next_load, c["damping"], pred_in, self.contact_result, self.end_link,
-                s.gear_u, s.gear_phi, pred_out, s.sample_diverged,
+                self._no_beam_load, s.gear_u, s.gear_phi, pred_out, s.sample_diverged,
             ]),
             "advance_samples": self._launch(k.advance_samples, m.num_samples, [
-                m.sample_max_broken, m.sample_max_load_step, s.sample_broken, s.sample_active, s.sample_step,
-                s.sample_load_step, self.sample_next_load, s.sample_diverged, s.sample_last_break,
-                c["hold_steps"],
+                s.sample_active, s.sample_step, s.sample_load_step, self.sample_next_load, s.sample_diverged,
             ]),
         }
 
@@ -136,18 +141,18 @@ class Solver:
         self._steps(1)
 
     def simulate(self, steps: int, *, use_graph: bool | None = None):
-        """Advance ``steps`` steps; on CUDA replay a captured graph of that many steps."""
+        """Advance ``steps`` steps; on CUDA replay a captured graph of that many steps (one graph is
+        kept per step count, so alternating chunk lengths do not recapture)."""
         if use_graph is None:
             use_graph = self.model.device.is_cuda
         if not use_graph:
             self._steps(steps)
             return
-        if self._graph is None or self._graph_steps != steps:
+        if steps not in self._graphs:
             with wp.ScopedCapture(device=self.model.device) as capture:
                 self._steps(steps)
-            self._graph = capture.graph
-            self._graph_steps = steps
-        wp.capture_launch(self._graph)
+            self._graphs[steps] = capture.graph
+        wp.capture_launch(self._graphs[steps])
 
     def counters(self) -> dict:
         """Per-sample step, loading step, broken count and active flag (host copies; synchronises)."""
@@ -234,7 +239,7 @@ class Solver:
             return
         wp.launch(k.beam_pass, dim=m.num_beams, device=m.device, inputs=[
             m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
-            m.cell_beam_start, m.cell_beam_entry, s.sample_active, m.sample_rate_dt, s.sample_step,
+            m.cell_beam_start, m.cell_beam_entry, self._all_active, m.sample_rate_dt, s.sample_step,
             s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], breaking, s.gear_u, s.gear_phi,
             self.pos_pred[0], self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain,
             s.beam_break_mode, s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count,
@@ -244,7 +249,8 @@ class Solver:
 
     def check_breaking(self):
         """Apply the breaking rule of a step to the current state alone (at its own strain, load
-        step ``sample_load_step``), recording breaks at step ``sample_step``; for tests."""
+        step ``sample_load_step``), recording breaks at step ``sample_step``, in every sample, also
+        stopped ones; for tests. Like a step's, the breaks count for the hold protocol."""
         self._beam_pass(1)
 
     def loads(self):
@@ -274,12 +280,14 @@ class Solver:
         return as64(force), as64(torque), as64(beam)[: m.num_beams]
 
     def beam_loads(self):
-        """Per-beam loads at the current state: (force on cell j (N_B, 2), torques on (i, j) (N_B, 2))."""
+        """Per-beam loads at the current state, with l of the next loading step (see ``loads``):
+        (force on cell j (N_B, 2), torques on (i, j) (N_B, 2)), contacts included in every sample."""
         beam = self.loads()[2]
         return beam[:, :2], beam[:, 2:]
 
     def cell_loads(self):
-        """Force (N, 2) and torque (N,) on every cell at the current state, as ``step_cells`` sees them."""
+        """Force (N, 2) and torque (N,) on every cell at the current state, with l of the next
+        loading step, as ``step_cells`` would see them (see ``loads``)."""
         force, torque, _ = self.loads()
         return force, torque
 

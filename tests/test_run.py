@@ -127,3 +127,51 @@ def test_hold_protocol_pauses_loading_during_avalanches(tmp_path):
     step = held.state.beam_break_step.numpy()
     order = np.argsort(step[step >= 0], kind="stable")
     assert np.all(np.diff(strain[step >= 0][order]) >= 0)
+
+
+def test_hold_protocol_holds_exactly_hold_steps_states():
+    """A break in state S keeps the shrinkage of S for the next n = hold_steps states; S + n + 1 loads."""
+    from helpers import make_solver
+
+    n = 5
+    solver = make_solver(5.0, rate=1e-3, d_max=0.3, hold_steps=n)
+    loads, lasts = [], []
+    while solver.counters()["active"][0] and len(loads) < 20000:
+        solver.step()
+        c = solver.counters()
+        loads.append(int(c["load_step"][0]))
+        lasts.append(int(solver.state.sample_last_break.numpy()[0]))
+    loads, lasts = np.array(loads), np.array(lasts)  # entry t: state t + 1
+    steps = solver.state.beam_break_step.numpy()
+    break_states = np.unique(steps[steps > 0])
+    checked = 0
+    for s in break_states:
+        later = break_states[(break_states > s) & (break_states <= s + n + 1)]
+        if later.size or s + n + 1 > len(loads):
+            continue  # another break inside the window, or the run ended
+        load_s = loads[s - 1]
+        assert np.all(loads[s : s + n] == load_s), (s, loads[s - 1 : s + n + 1])  # states S+1 .. S+n
+        assert loads[s + n] == load_s + 1  # state S + n + 1
+        checked += 1
+    assert checked >= 3
+
+
+@pytest.mark.parametrize("limit", ["d_max", "eps_max"])
+def test_final_state_is_checked(limit):
+    """A realisation stops at the first checked state that reached d_max or eps_max: applying the
+    rule to its final state again breaks nothing, and at d_max the final step is that of the last break."""
+    from helpers import make_solver
+
+    extra = {"d_max": 0.3} if limit == "d_max" else {"d_max": 0.95, "eps_max": 0.02}
+    solver = make_solver(5.0, rate=1e-3, **extra)
+    solver.run(progress=False)
+    c = solver.counters()
+    info = solver.model.samples[0]
+    if limit == "d_max":
+        assert c["broken"][0] >= info.max_broken
+        assert c["step"][0] == solver.state.beam_break_step.numpy().max()
+    else:
+        assert c["load_step"][0] == info.max_load_step and c["broken"][0] > 0
+    before = solver.state.beam_break_step.numpy().copy()
+    solver.check_breaking()
+    np.testing.assert_array_equal(solver.state.beam_break_step.numpy(), before)
