@@ -124,6 +124,11 @@ def make_step_kernels(scalar):
         return vec4(f[0], f[1], ti, tj)
 
     @wp.func
+    def beam_constants(width: scalar, l0: scalar):
+        """D_b = E S0 h / l0 and 2 E I / l0 with I = h S0^3 / 12 (E = h = 1, MODEL.md units)."""
+        return width / l0, width * width * width / (scalar(6.0) * l0)
+
+    @wp.func
     def oriented(own: vec3, other: vec3, end: int):
         """(u_j - u_i, phi_i, phi_j) of a beam seen from one of its ends; the same bits from both."""
         if end == 1:
@@ -136,7 +141,7 @@ def make_step_kernels(scalar):
         strain: scalar,
         cell_beam_start: wp.array(dtype=int),
         cell_beam_entry: wp.array(dtype=int),
-        end_geometry: wp.array(dtype=vec4),
+        end_geometry: wp.array(dtype=vec3),
         end_link: wp.array(dtype=int),
         pos_pred: wp.array(dtype=vec3),
         contact_result: wp.array(dtype=vec4),
@@ -161,8 +166,10 @@ def make_step_kernels(scalar):
             else:
                 geo = end_geometry[e]
                 r0 = vec2(geo[0], geo[1])
+                l0 = wp.length(r0)
+                stiffness, bending = beam_constants(geo[2], l0)
                 du, phi_i, phi_j = oriented(own, pos_pred[link >> 1], link & 1)
-                f, ti, tj = elastic_load(r0, wp.length(r0), geo[2], geo[3], du, phi_i, phi_j, strain)
+                f, ti, tj = elastic_load(r0, l0, stiffness, bending, du, phi_i, phi_j, strain)
                 load = vec4(f[0], f[1], ti, tj)
             if (link & 1) == 1:
                 force += vec2(load[0], load[1])
@@ -251,7 +258,7 @@ def make_step_kernels(scalar):
         beam_break_step: wp.array(dtype=int),
         beam_break_value: wp.array(dtype=scalar),
         beam_break_strain: wp.array(dtype=scalar),
-        beam_break_mode: wp.array(dtype=int),
+        beam_break_mode: wp.array(dtype=wp.int8),
         sample_broken: wp.array(dtype=int),
         sample_last_break: wp.array(dtype=int),
         contact_result: wp.array(dtype=vec4),
@@ -292,7 +299,7 @@ def make_step_kernels(scalar):
             beam_break_step[b] = step
             beam_break_value[b] = value
             beam_break_strain[b] = strain
-            beam_break_mode[b] = wp.where(stretch >= bend, BREAK_STRETCH, BREAK_BEND)
+            beam_break_mode[b] = wp.int8(wp.where(stretch >= bend, BREAK_STRETCH, BREAK_BEND))
             wp.atomic_add(sample_broken, k, 1)
             wp.atomic_max(sample_last_break, k, step)
             unlink(i, b, cell_beam_start, cell_beam_entry, end_link)
@@ -343,7 +350,7 @@ def make_step_kernels(scalar):
         cell_inertia: wp.array(dtype=scalar),
         cell_beam_start: wp.array(dtype=int),
         cell_beam_entry: wp.array(dtype=int),
-        end_geometry: wp.array(dtype=vec4),
+        end_geometry: wp.array(dtype=vec3),
         sample_active: wp.array(dtype=int),
         sample_dt: wp.array(dtype=scalar),
         sample_substrate: wp.array(dtype=scalar),
@@ -513,7 +520,7 @@ def make_step_kernels(scalar):
         cell_inertia: wp.array(dtype=scalar),
         cell_beam_start: wp.array(dtype=int),
         cell_beam_entry: wp.array(dtype=int),
-        end_geometry: wp.array(dtype=vec4),
+        end_geometry: wp.array(dtype=vec3),
         sample_dt: wp.array(dtype=scalar),
         sample_substrate: wp.array(dtype=scalar),
         sample_rate_dt: wp.array(dtype=scalar),
@@ -547,7 +554,7 @@ def make_step_kernels(scalar):
         cell_sample: wp.array(dtype=int),
         cell_beam_start: wp.array(dtype=int),
         cell_beam_entry: wp.array(dtype=int),
-        end_geometry: wp.array(dtype=vec4),
+        end_geometry: wp.array(dtype=vec3),
         end_link: wp.array(dtype=int),
         sample_rate_dt: wp.array(dtype=scalar),
         sample_load_step: wp.array(dtype=int),
@@ -565,13 +572,14 @@ def make_step_kernels(scalar):
                 geo = end_geometry[e]
                 r0 = vec2(geo[0], geo[1])
                 l0 = wp.length(r0)
+                stiffness, bending = beam_constants(geo[2], l0)
                 other = link >> 1
                 du = gear_u[0, other] - gear_u[0, c]
                 phi_i = gear_phi[0, c]
                 phi_j = gear_phi[0, other]
                 r, length, extension, theta_i, theta_j = beam_geometry(r0, l0, du, phi_i, phi_j)
                 stretch = extension + l0 * strain
-                energy[cell_beam_entry[e] >> 1] = scalar(0.5) * geo[2] * stretch * stretch + geo[3] * (
+                energy[cell_beam_entry[e] >> 1] = scalar(0.5) * stiffness * stretch * stretch + bending * (
                     theta_i * theta_i + theta_i * theta_j + theta_j * theta_j
                 )
 

@@ -25,7 +25,7 @@ def byte_model(model) -> dict:
     ``beam_pass`` reads each beam's cells, break step and rest vector, and the corrected position
     (Gear values 0) and sample index of every cell. ``step_cells`` reads a cell's sample index, CSR offset,
     mass, inertia, predicted position and Gear values 1-5, and per incident beam end the link
-    (neighbour index and intact flag) and the end's geometry (rest vector, D_b, 2EI/l0); it writes
+    (neighbour index and intact flag) and the end's geometry (rest vector and width S0); it writes
     the six Gear values and the next predicted position. The neighbours' positions are gathered, but a
     cell's neighbours sit a few rows away in memory and are loaded by their own threads of the
     same pass, so they are counted once, as those threads' reads (``gathers_per_access`` gives
@@ -45,7 +45,7 @@ def byte_model(model) -> dict:
         "beam_pass": nb * (2 * i4 + i4 + 2 * s) + n * (i4 + vec3),
         "contact_forces": 0,
         "sample_pass": 0,
-        "step_cells": n * (2 * i4 + 2 * s + vec3 + 5 * vec3 + 6 * vec3 + vec3) + ends * (i4 + 4 * s),
+        "step_cells": n * (2 * i4 + 2 * s + vec3 + 5 * vec3 + 6 * vec3 + vec3) + ends * (i4 + vec3),
         "advance_samples": 0,
     }
     gathers = ends * vec3 + nb * 2 * vec3  # neighbours' predicted positions; both ends' corrected ones

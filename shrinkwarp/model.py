@@ -47,9 +47,9 @@ class Model:
     the rest centroid, counter-clockwise).
 
     End arrays (length 2 N_B, in CSR order): ``cell_beam_entry`` (``2 b + end``; end 0: the cell is
-    the beam's i, 1: its j) and ``end_geometry`` (vec4: the beam's rest vector c_j - c_i, D_b =
-    E S0 h / l0 and 2 E I / l0 with I = h S0^3 / 12), so that a cell reads its beams' constants
-    contiguously; l0 is the length of the rest vector.
+    the beam's i, 1: its j) and ``end_geometry`` (vec3: the beam's rest vector c_j - c_i and its
+    width S0), so that a cell reads its beams' constants contiguously; l0 is the length of the rest
+    vector, D_b = E S0 h / l0 and 2 E I / l0 with I = h S0^3 / 12 follow from S0 and l0.
 
     Beam arrays (length N_B): ``beam_cells`` (N_B, 2), ``beam_rest_vector`` (c_j - c_i, whose
     length is l0), ``beam_edge_normal`` (unit normal of the shared edge at rest, from
@@ -158,11 +158,10 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, omega_max=None,
         parts["vertex_local"].append(local)
         parts["beam_cells"].append(lat.beam_cells + cell_offset)
         parts["beam_rest_vector"].append(centroid[lat.beam_cells[:, 1]] - centroid[lat.beam_cells[:, 0]])
-        # per end, in CSR order: the beam's rest vector (i -> j), D_b and 2 E I / l0
+        # per end, in CSR order: the beam's rest vector (i -> j) and width S0 (D_b and 2EI/l0 follow)
         b_of_entry = entry >> 1
         rest = centroid[lat.beam_cells[:, 1]] - centroid[lat.beam_cells[:, 0]]
-        bending = 2.0 * lat.beam_inertia / lat.beam_rest_length
-        parts["end_geometry"].append(np.column_stack([rest[b_of_entry], lat.beam_stiffness[b_of_entry], bending[b_of_entry]]))
+        parts["end_geometry"].append(np.column_stack([rest[b_of_entry], lat.beam_width[b_of_entry]]))
         parts["beam_edge_normal"].append(_edge_normals(lat))
         parts["beam_edge_midpoint"].append(lat.beam_edge.mean(axis=1) - centroid[lat.beam_cells[:, 0]])
         cell_offset += n
@@ -176,7 +175,7 @@ def build_model(lattices, params: Params, *, lattice_seeds=None, omega_max=None,
             total = 2 * beam_offset if name == "cell_beam_start" else vertex_offset
             values = np.concatenate([values, [total]])
         np_type = np_scalar if np_type is None else np_type
-        wp_type = {"scalar": scalar, "vec2": vec2, "vec4": wp.types.vector(4, scalar)}.get(wp_type, wp_type)
+        wp_type = {"scalar": scalar, "vec2": vec2, "vec3": wp.types.vector(3, scalar)}.get(wp_type, wp_type)
         arrays[name] = (np.ascontiguousarray(values, dtype=np_type), wp_type)
 
     arrays["sample_cell_offset"] = (np.concatenate([[0], np.cumsum([s.num_cells for s in samples])]).astype(np.int32), wp.int32)
@@ -207,7 +206,7 @@ _ARRAY_NAMES = {
     "vertex_local": (None, "vec2"),
     "beam_cells": (np.int32, wp.int32),
     "beam_rest_vector": (None, "vec2"),
-    "end_geometry": (None, "vec4"),
+    "end_geometry": (None, "vec3"),
     "beam_edge_normal": (None, "vec2"),
     "beam_edge_midpoint": (None, "vec2"),
 }

@@ -18,7 +18,7 @@ class State:
         beam_break_step: (N_B,) int32, step at which the beam broke, -1 while intact.
         beam_break_value: (N_B,) value of the breaking criterion when it broke.
         beam_break_strain: (N_B,) shrinkage strain eps_s when it broke.
-        beam_break_mode: (N_B,) int32, 1 if the stretch term dominated, 2 if bending did, 0 intact.
+        beam_break_mode: (N_B,) int8, 1 if the stretch term dominated, 2 if bending did, 0 intact.
         sample_step: (K,) int32 steps taken; time = step * dt.
         sample_load_step: (K,) int32 loading steps taken; eps_s = rate * dt * load_step.
         sample_broken: (K,) int32 broken beams.
@@ -39,7 +39,7 @@ class State:
         self.beam_break_step = wp.full(nb, -1, dtype=wp.int32, device=device)
         self.beam_break_value = wp.zeros(nb, dtype=scalar, device=device)
         self.beam_break_strain = wp.zeros(nb, dtype=scalar, device=device)
-        self.beam_break_mode = wp.zeros(nb, dtype=wp.int32, device=device)
+        self.beam_break_mode = wp.zeros(nb, dtype=wp.int8, device=device)
         self.sample_step = wp.zeros(k, dtype=wp.int32, device=device)
         self.sample_load_step = wp.zeros(k, dtype=wp.int32, device=device)
         self.sample_broken = wp.zeros(k, dtype=wp.int32, device=device)
