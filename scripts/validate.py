@@ -80,7 +80,7 @@ def studies(adhesions=(1e-3, 0.08, 5.0)) -> dict[str, list[Case]]:
     out["sensitivity"] = [centre] + [
         Case(f"a0p08_rate1e-04_hold1000_{name}{_adh(value)}", base(0.08, **fast, **{key: value}), centre.name)
         for name, key, values in (("epsth", "eps_th", (0.005, 0.02)), ("thetath", "theta_th", (0.025, 0.1)),
-                                  ("delta", "delta", (0.3, 0.7)))
+                                  ("delta", "delta", (0.3, 0.7, 1.0)))
         for value in values
     ]
     return out
