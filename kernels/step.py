@@ -43,6 +43,11 @@ GEAR_C3 = 11.0 / 18.0
 GEAR_C4 = 1.0 / 6.0
 GEAR_C5 = 1.0 / 60.0
 
+# A displacement (lattice spacings) or rotation (radians) per step above this marks divergence:
+# quasi-static loading moves cells by about s dt R (1e-5 at R = 120) and elastic waves by about
+# dt times the strain (1e-4) per step, so 0.1 is far above anything physical.
+STEP_LIMIT = 0.1
+
 # beam_break_mode values
 BREAK_STRETCH = 1
 BREAK_BEND = 2
@@ -373,7 +378,8 @@ def make_step_kernels(scalar):
         The corrector is r_k = p_k + c_k (dt^2/2 a - p_2) with the cell's total load: beams,
         substrate F = -D_s u and damping f = -gamma m v, tau = -gamma J omega at the predicted
         velocities (MODEL.md 3, 5). A displacement that is not finite or exceeds the sample's
-        limit, or a rotation beyond 1 rad, marks the sample as diverged at this step.
+        limit, a rotation beyond 1 rad, or a move of more than STEP_LIMIT in one step marks the
+        sample as diverged at this step.
         """
         c = wp.tid()
         k = cell_sample[c]
@@ -445,8 +451,12 @@ def make_step_kernels(scalar):
         gear_phi[5, c] = m5
         next_u = predict_value(n0, n1, n2, n3, n4, n5)
         pos_pred_out[c] = vec3(next_u[0], next_u[1], predict_value(m0, m1, m2, m3, m4, m5))
-        # written as "not within" so that NaN, which fails every comparison, is caught too
-        if not (wp.length(n0) <= sample_u_limit[k] and wp.abs(m0) <= scalar(1.0)):
+        # written as "not within" so that NaN, which fails every comparison, is caught too; a cell
+        # moving more than STEP_LIMIT lattice spacings (or radians) in one step is an instability,
+        # caught before its oscillations break the layer and stop it at d_max instead
+        step_limit = scalar(STEP_LIMIT)
+        if not (wp.length(n0) <= sample_u_limit[k] and wp.abs(m0) <= scalar(1.0)
+                and wp.length(n1) <= step_limit and wp.abs(m1) <= step_limit):
             wp.atomic_max(sample_diverged, k, sample_step[k] + 1)
 
     @wp.kernel

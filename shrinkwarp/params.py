@@ -2,8 +2,9 @@
 
 Every field is a number, string or tuple, so a run is fully described by ``asdict(params)`` and
 can be redone from the attributes of its HDF5 file. Defaults are those documented in README.md
-("Default parameters"); the breaking thresholds, disorder and rate are provisional until the
-calibration study (issue 6) fixes them.
+("Default parameters"); the breaking thresholds and the rate are provisional until the
+calibration study (issue 6) fixes them; the disorder delta = 1 was chosen for isotropic crack
+patterns (docs/validation.md).
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ class Params:
     samples: int = 4
     seed: int = 0
     first_sample: int = 0
-    delta: float = 0.5
+    delta: float = 1.0
     adhesion: float = 0.08
     eps_th: float = 0.01
     theta_th: float = 0.05

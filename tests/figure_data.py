@@ -10,7 +10,8 @@ from pathlib import Path
 
 from shrinkwarp import cli
 
-# (adhesion, radius, first_sample, samples): fast rate and an early stop, for pictures only
+# (adhesion, radius, first_sample, samples): fast rate and an early stop, for pictures only; delta
+# 0.5 (half the steps of the default, and the geometry these sizes were chosen on)
 SIMULATIONS = [(0.08, 5, 0, 3), (0.08, 6, 0, 3), (0.08, 8, 0, 2), (0.08, 8, 2, 2), (1.0, 5, 0, 3), (1.0, 6, 0, 3)]
 PERCOLATION = [(8, 6), (12, 6)]
 
@@ -26,12 +27,12 @@ def make_tiny_campaign(root) -> Path:
     for adhesion, radius, first, samples in SIMULATIONS:
         out = root / f"{job_name(adhesion, radius, first)}.h5"
         assert cli.main(["run", "--radius", str(radius), "--samples", str(samples), "--first-sample", str(first),
-                         "--adhesion", str(adhesion), "--rate", "2e-4", "--d-max", "0.35",
+                         "--adhesion", str(adhesion), "--rate", "2e-4", "--d-max", "0.35", "--disorder", "0.5",
                          "--snapshot-damages", "0.1,0.2", "--quiet", "--no-plot", "-o", str(out)]) == 0
     for radius, samples in PERCOLATION:
         out = root / f"perc_radius{radius}.h5"
         assert cli.main(["percolate", "--radius", str(radius), "--samples", str(samples), "--quiet",
-                         "-o", str(out)]) == 0
+                         "--disorder", "0.5", "-o", str(out)]) == 0
     # one grid point already analysed beside its run file, as `shrinkwarp analyze` leaves it
     run = root / f"{job_name(0.08, 5, 0)}.h5"
     assert cli.main(["analyze", str(run), "--step", "0.005", "--bootstrap", "10", "--no-plot",
