@@ -4,7 +4,8 @@ Many realisations (samples) share one set of flat arrays: cell and beam indices 
 ``cell_sample`` maps a cell to its sample's scalars (time step, substrate stiffness, counters,
 active flag). The Gear state in ``gear_u`` / ``gear_phi`` is the corrected state c_S of step S.
 
-One step S -> S + 1 is a pass over the beams, the contacts of broken beams, a pass over the cells:
+One step S -> S + 1 is a pass over the beams, the contacts of broken beams, a pass over the samples
+and a pass over the cells:
 
     reset_count -> beam_pass -> contact_forces -> sample_pass -> step_cells -> advance_samples
 
@@ -12,9 +13,8 @@ One step S -> S + 1 is a pass over the beams, the contacts of broken beams, a pa
 4) and lists the broken beams whose cells may touch at the predicted state p_{S+1};
 ``contact_forces`` computes their contacts; ``sample_pass`` takes snapshots of c_S, stops the
 samples whose c_S reached d_max or eps_max and chooses the next loading step (hold protocol).
-``step_cells`` does, for its cell c, everything else:
-it walks c's incident beams (a per-cell CSR of beam "ends", each holding the beam's rest vector
-and stiffnesses and a link to the neighbour), evaluates the beam loads at p_{S+1}, adds substrate
+``step_cells`` does, for its cell c, everything else: it walks c's incident beams (a per-cell CSR
+of beam "ends", each holding the beam's rest vector and width and a link to the neighbour), evaluates the beam loads at p_{S+1}, adds substrate
 and damping, applies the Gear corrector and computes the next predicted position. The predicted
 positions of every cell are double buffered: a pass reads the buffer written by the previous one
 and writes the other, so it never reads what it writes; the corrected state that ``beam_pass``
