@@ -187,6 +187,24 @@ def make_step_kernels(scalar):
         return force, torque
 
     @wp.func
+    def substrate_and_damping(
+        force: vec2,
+        torque: scalar,
+        u: vec2,
+        r1_u: vec2,
+        r1_phi: scalar,
+        substrate: scalar,
+        damping: scalar,
+        mass: scalar,
+        inertia: scalar,
+        dt: scalar,
+    ):
+        """Add the substrate spring F = -D_s u and damping f = -gamma m v, tau = -gamma J omega
+        (v = r_1 / dt) to a cell's beam loads (MODEL.md 3)."""
+        return (force + (-substrate * u - (damping * mass / dt) * r1_u),
+                torque + (-(damping * inertia / dt) * r1_phi))
+
+    @wp.func
     def unlink(c: int, b: int, cell_beam_start: wp.array(dtype=int), cell_beam_entry: wp.array(dtype=int),
                end_link: wp.array(dtype=int)):
         """Mark beam b broken in cell c's row of ends (a short search; once per beam and end)."""
@@ -420,8 +438,7 @@ def make_step_kernels(scalar):
         dt = sample_dt[k]
         mass = cell_mass[c]
         inertia = cell_inertia[c]
-        force += -sample_substrate[k] * pu0 - (damping * mass / dt) * pu1
-        torque += -(damping * inertia / dt) * pf1
+        force, torque = substrate_and_damping(force, torque, pu0, pu1, pf1, sample_substrate[k], damping, mass, inertia, dt)
         half_dt2 = scalar(0.5) * dt * dt
         delta_u = (half_dt2 / mass) * force - pu2
         delta_phi = (half_dt2 / inertia) * torque - pf2
@@ -554,10 +571,11 @@ def make_step_kernels(scalar):
             c, sample_rate_dt[k] * scalar(sample_next_load[k]), cell_beam_start, cell_beam_entry, end_geometry,
             end_link, pos_pred, contact_result, 1, beam_load,
         )
-        dt = sample_dt[k]
         p = pos_pred[c]
-        force[c] = f - sample_substrate[k] * vec2(p[0], p[1]) - (damping * cell_mass[c] / dt) * gear_u[1, c]
-        torque[c] = t - (damping * cell_inertia[c] / dt) * gear_phi[1, c]
+        f, t = substrate_and_damping(f, t, vec2(p[0], p[1]), gear_u[1, c], gear_phi[1, c], sample_substrate[k], damping,
+                                     cell_mass[c], cell_inertia[c], sample_dt[k])
+        force[c] = f
+        torque[c] = t
 
     @wp.kernel
     def beam_energy(

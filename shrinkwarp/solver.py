@@ -84,19 +84,26 @@ class Solver:
             ]),
         ]
 
+    def _beam_pass_inputs(self, active, breaking: int, pred) -> list:
+        """Arguments of ``beam_pass``: which samples it treats, whether it breaks beams, and the
+        buffer of predicted positions it tests contacts at."""
+        m, s, c = self.model, self.state, self._scalars
+        return [
+            m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
+            m.cell_beam_start, m.cell_beam_entry, active, m.sample_rate_dt, s.sample_step, s.sample_load_step,
+            c["eps_th"], c["theta_th"], c["compression_breaks"], breaking, s.gear_u, s.gear_phi, pred,
+            self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain, s.beam_break_mode,
+            s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count, self.contact_beams,
+        ]
+
     def _record_step(self, parity: int) -> dict:
         m, s, k, c = self.model, self.state, self.kernels, self._scalars
         pred_in, pred_out = self.pos_pred[parity], self.pos_pred[1 - parity]
         return {
             "reset_count": self._launch(k.reset_count, 1, [self.contact_count]),
-            "beam_pass": self._launch(k.beam_pass, m.num_beams, [
-                m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
-                m.cell_beam_start, m.cell_beam_entry, s.sample_active, m.sample_rate_dt, s.sample_step,
-                s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], c["breaking"], s.gear_u,
-                s.gear_phi, pred_in, self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain,
-                s.beam_break_mode, s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count,
-                self.contact_beams,
-            ]),
+            "beam_pass": self._launch(
+                k.beam_pass, m.num_beams, self._beam_pass_inputs(s.sample_active, c["breaking"], pred_in)
+            ),
             "contact_forces": self._launch(k.contact_forces, self._contact_threads if m.num_beams else 0, [
                 self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector, m.beam_edge_normal,
                 m.beam_edge_midpoint, m.cell_vertex_start, m.vertex_local, pred_in, c["contact_modulus"],
@@ -231,20 +238,14 @@ class Solver:
     def _beam_pass(self, breaking: int):
         """Prime (the state as is), then ``beam_pass`` (the breaking rule only if ``breaking``)
         and the contacts of the broken beams, into ``contact_result``."""
-        m, s, k, c = self.model, self.state, self.kernels, self._scalars
+        m = self.model
         self.prime(predict=False)
         self.contact_result.zero_()
         self.contact_count.zero_()
         if m.num_beams == 0:
             return
-        wp.launch(k.beam_pass, dim=m.num_beams, device=m.device, inputs=[
-            m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
-            m.cell_beam_start, m.cell_beam_entry, self._all_active, m.sample_rate_dt, s.sample_step,
-            s.sample_load_step, c["eps_th"], c["theta_th"], c["compression_breaks"], breaking, s.gear_u, s.gear_phi,
-            self.pos_pred[0], self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain,
-            s.beam_break_mode, s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count,
-            self.contact_beams,
-        ])
+        wp.launch(self.kernels.beam_pass, dim=m.num_beams, device=m.device,
+                  inputs=self._beam_pass_inputs(self._all_active, breaking, self.pos_pred[0]))
         self._commands[0]["contact_forces"].launch()
 
     def check_breaking(self):
