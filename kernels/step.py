@@ -10,7 +10,8 @@ and a pass over the cells:
     reset_count -> beam_pass -> contact_forces -> sample_pass -> step_cells -> advance_samples
 
 ``beam_pass`` applies the breaking rule to the corrected state c_S of every intact beam (MODEL.md
-4) and lists the broken beams whose cells may touch at the predicted state p_{S+1};
+4) and lists the broken beams whose cells may touch at the predicted state p_{S+1}, in a candidate
+list of NSLOTS segments with one counter each (``reset_count`` empties it);
 ``contact_forces`` computes their contacts; ``sample_pass`` takes snapshots of c_S, stops the
 samples whose c_S reached d_max or eps_max and chooses the next loading step (hold protocol).
 ``step_cells`` does, for its cell c, everything else: it walks c's incident beams (a per-cell CSR
@@ -51,6 +52,20 @@ STEP_LIMIT = 0.1
 # beam_break_mode values
 BREAK_STRETCH = 1
 BREAK_BEND = 2
+
+# The contact candidate list is counted by NSLOTS counters rather than one: beam b goes to slot
+# b % NSLOTS, and slot s owns the segment [s cap, (s + 1) cap) of the list, cap = ceil(N_B / NSLOTS)
+# (``contact_list_capacity``), which holds every beam of that slot. One counter took every
+# candidate's atomic add of a step (a million and more on a large ensemble) and serialised them.
+NSLOTS = 64
+# Slot s's counter is element s * COUNTER_STRIDE of the counter array: one 128-byte line each, so
+# that atomics on different slots do not queue on a shared cache line.
+COUNTER_STRIDE = 32
+
+
+def contact_list_capacity(num_beams: int) -> int:
+    """Entries of one slot's segment of the candidate list: the most beams with b % NSLOTS == s."""
+    return max(-(-num_beams // NSLOTS), 1)
 
 
 @wp.func
@@ -255,7 +270,18 @@ def make_step_kernels(scalar):
 
     @wp.kernel
     def reset_count(count: wp.array(dtype=int)):
-        count[0] = 0
+        """Empty the candidate list: zero its NSLOTS counters (launched with one thread each)."""
+        count[wp.tid() * COUNTER_STRIDE] = 0
+
+    @wp.func
+    def rotation_gap(r0: vec2, du: vec2, n: vec2, phi: scalar):
+        """(r0 + du) . R(phi) n - r0 . n, from r0 . (R n - n) + du . R n: the two large terms do not
+        cancel in rounding, and cos(phi) - 1 is -2 sin^2(phi / 2)."""
+        h = wp.sin(scalar(0.5) * phi)
+        cm1 = scalar(-2.0) * h * h
+        s = wp.sin(phi)
+        rn_n = vec2(cm1 * n[0] - s * n[1], s * n[0] + cm1 * n[1])  # R(phi) n - n
+        return wp.dot(r0, rn_n) + wp.dot(du, n + rn_n)
 
     @wp.kernel
     def beam_pass(
@@ -295,10 +321,18 @@ def make_step_kernels(scalar):
         4); if it breaks, its step, value, strain and dominant term are recorded and both of its
         ends are marked broken, so that ``step_cells`` gives it contact instead of elasticity from
         this step on. A broken beam is then tested at the predicted state: at rest the shared edge
-        separates the two polygons along its normal n; translations move each polygon's extent
-        along n by u.n, and a rotation by phi moves no vertex farther than |phi| r, so once the
-        crack has opened by more than that they cannot overlap and the contact is zero. The other
-        broken beams are listed for ``contact_forces``, which then runs in full warps of candidates.
+        separates the two polygons along its normal n. Turn the resting pair rigidly with cell i
+        (by phi_i about its centroid) and move it by u_i: cell i is then in place, and the edge
+        still separates the pair along R(phi_i) n. Cell j differs from its place in that rigid
+        pair by a translation whose component along R(phi_i) n is the gap
+        (r0 + u_j - u_i) . R(phi_i) n - r0 . n, and by a turn of phi_j - phi_i about its centroid,
+        which moves no vertex farther than |phi_j - phi_i| r_j (r: the cell's largest vertex
+        distance from its centroid). A gap larger than that proves the polygons apart, and the
+        contact is zero; the same test in the frame of j (gap at phi_j, bound |phi_j - phi_i| r_i)
+        proves it as well. The broken beams that neither test clears are the candidates: beam b
+        goes into slot b % NSLOTS of the candidate list (one integer counter per slot, so the
+        candidates of a step do not queue on one atomic), and ``contact_forces`` then runs in full
+        warps of candidates.
         """
         b = wp.tid()
         i = beam_cells[b, 0]
@@ -329,13 +363,19 @@ def make_step_kernels(scalar):
             unlink(j, b, cell_beam_start, cell_beam_entry, end_link)
         pi = pos_pred[i]
         pj = pos_pred[j]
-        opening = wp.dot(vec2(pj[0] - pi[0], pj[1] - pi[1]), beam_edge_normal[b])
-        if opening > wp.abs(pi[2]) * cell_radius[i] + wp.abs(pj[2]) * cell_radius[j]:
+        r0 = beam_rest_vector[b]
+        n = beam_edge_normal[b]
+        du = vec2(pj[0] - pi[0], pj[1] - pi[1])
+        turn = wp.abs(pj[2] - pi[2])
+        if (rotation_gap(r0, du, n, pi[2]) > turn * cell_radius[j]
+                or rotation_gap(r0, du, n, pj[2]) > turn * cell_radius[i]):
             contact_result[b] = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
             return
-        slot = wp.atomic_add(contact_count, 0, 1)  # integer: the list order may vary, results do not
-        if slot < contact_beams.shape[0]:  # always true after reset_count; a guard, not a limit
-            contact_beams[slot] = b
+        slot = b % NSLOTS
+        cap = contact_beams.shape[0] // NSLOTS
+        entry = wp.atomic_add(contact_count, slot * COUNTER_STRIDE, 1)  # integer: the list order may vary, results do not
+        if entry < cap:  # always true after reset_count (cap is the slot's beam count at most); a guard
+            contact_beams[slot * cap + entry] = b
 
     @wp.kernel
     def contact_forces(
@@ -354,17 +394,27 @@ def make_step_kernels(scalar):
     ):
         """Contact of the listed broken beams at the predicted state, one result per beam.
 
-        A fixed number of threads (the launch size is frozen in a CUDA graph, the list length is
-        not) strides through the list. Each result goes to its own beam's slot, so the outcome
-        does not depend on the order of the list.
+        A fixed number of threads (the launch size is frozen in a CUDA graph, the lengths of the
+        list's segments are not) covers the NSLOTS segments of the candidate list: the threads
+        form groups of ``threads // NSLOTS`` consecutive ones (one thread if there are fewer than
+        NSLOTS), group g takes slots g, g + groups, ... (one slot each when ``threads`` is a
+        multiple of NSLOTS; every slot in turn with one thread, as on the CPU), and its threads
+        stride through each slot's entries, reading consecutive ones. Each result goes to its own
+        beam's place in ``contact_result``, so the outcome does not depend on the order of the list.
         """
-        n = wp.min(contact_count[0], contact_beams.shape[0])
-        for t in range(wp.tid(), n, threads):
-            b = contact_beams[t]
-            contact_result[b] = beam_contact(
-                b, beam_cells, beam_rest_vector, beam_edge_normal, beam_edge_midpoint,
-                cell_vertex_start, vertex_local, pos_pred, contact_modulus,
-            )
+        t = wp.tid()
+        cap = contact_beams.shape[0] // NSLOTS
+        per_slot = wp.max(threads // NSLOTS, 1)
+        groups = threads // per_slot
+        lane = t % per_slot
+        for slot in range(t // per_slot, NSLOTS, groups):
+            start = slot * cap
+            for e in range(start + lane, start + wp.min(contact_count[slot * COUNTER_STRIDE], cap), per_slot):
+                b = contact_beams[e]
+                contact_result[b] = beam_contact(
+                    b, beam_cells, beam_rest_vector, beam_edge_normal, beam_edge_midpoint,
+                    cell_vertex_start, vertex_local, pos_pred, contact_modulus,
+                )
 
     @wp.kernel
     def step_cells(

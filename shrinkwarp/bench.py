@@ -29,19 +29,22 @@ def byte_model(model) -> dict:
     the six Gear values and the next predicted position. The neighbours' positions are gathered, but a
     cell's neighbours sit a few rows away in memory and are loaded by their own threads of the
     same pass, so they are counted once, as those threads' reads (``gathers_per_access`` gives
-    the extra bytes if every gather went to memory). Contact evaluation of broken beams (polygon
-    vertices, the candidate list, results) is not in the model, and a broken end reads its contact
+    the extra bytes if every gather went to memory). ``reset_count`` zeroes the NSLOTS counters of
+    the contact candidate list. Contact evaluation of broken beams (polygon vertices, the candidate
+    list's counters and entries, results) is not in the model, and a broken end reads its contact
     result instead of its geometry, so once beams have broken the model is only a rough guide.
     Per-sample kernels and the launch latency of the six kernels of a step (a few microseconds
     each, which matters at small sizes) move no modelled bytes.
     """
+    from .kernels.step import NSLOTS
+
     s = np.dtype(np.float64 if model.params.precision == "float64" else np.float32).itemsize
     i4 = 4
     n, nb = model.num_cells, model.num_beams
     ends = 2 * nb
     vec3 = 3 * s  # (u_x, u_y, phi)
     kernels = {
-        "reset_count": 0,
+        "reset_count": NSLOTS * i4,
         "beam_pass": nb * (2 * i4 + i4 + 2 * s) + n * (i4 + vec3),
         "contact_forces": 0,
         "sample_pass": 0,
@@ -161,6 +164,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     phases = {}
     elapsed = _time_steps(solver, steps, chunk)
     phases["intact"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(solver))}
+    kernel_ms_intact = _kernel_times(solver, min(steps, 200))
     # drive to the requested damage, then time again (contacts of broken beams now run)
     _set_rate(solver, drive_rate)
     while _damage(solver) < damage:
@@ -177,6 +181,8 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         phase["effective_bandwidth"] = bytes_model["total"] / per_step
         phase["bandwidth_ratio"] = phase["effective_bandwidth"] / copy_bw
     kernel_ms = _kernel_times(solver, min(steps, 200))
+    candidates = int(solver.contact_count.numpy().sum())  # of the last step: broken beams not cleared
+    broken = int(solver.counters()["broken"].sum())
     return {
         "device": str(dev),
         "device_name": dev.name,
@@ -193,7 +199,10 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "device_memory_bytes": memory,
         "device_memory_per_cell": None if memory is None else memory / model.num_cells,
         "phases": phases,
+        "kernel_ms_per_step_intact": kernel_ms_intact,
         "kernel_ms_per_step_cracked": kernel_ms,
+        "broken_beams_cracked": broken,
+        "contact_candidates_cracked": candidates,
     }
 
 

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import warp as wp
 
-from .kernels.step import STEP_KERNELS
+from .kernels.step import COUNTER_STRIDE, NSLOTS, STEP_KERNELS, contact_list_capacity
 from .state import State
 
 __all__ = ["Solver"]
@@ -46,11 +46,18 @@ class Solver:
         self.sample_next_load = wp.zeros(m.num_samples, dtype=wp.int32, device=device)
         # contact of broken beams: one (force on j, torque on i, torque on j) per beam
         self.contact_result = wp.zeros(max(m.num_beams, 1), dtype=vec4, device=device)
-        self.contact_count = wp.zeros(1, dtype=wp.int32, device=device)
-        self.contact_beams = wp.zeros(max(m.num_beams, 1), dtype=wp.int32, device=device)
-        # contact_forces strides through the list with a fixed number of threads: enough to fill
-        # a GPU, one on the CPU (where every launched thread costs a call)
-        self._contact_threads = min(max(m.num_beams, 1), 1 << 18) if device.is_cuda else 1
+        # the candidate list of beam_pass: NSLOTS counters, and NSLOTS segments of
+        # contact_list_capacity entries (beam b goes to segment b % NSLOTS, which has room for all
+        # of that slot's beams: N_B entries, padded to a multiple of NSLOTS); slot s's counter is
+        # contact_count[s * COUNTER_STRIDE], on a cache line of its own
+        self.contact_count = wp.zeros(NSLOTS * COUNTER_STRIDE, dtype=wp.int32, device=device)
+        self.contact_beams = wp.zeros(NSLOTS * contact_list_capacity(m.num_beams), dtype=wp.int32, device=device)
+        # contact_forces covers the list with a fixed number of threads: on a GPU enough to fill
+        # it, a multiple of NSLOTS (an equal group per segment); one on the CPU (where every
+        # launched thread costs a call), which takes the segments in turn
+        self._contact_threads = (
+            NSLOTS * max(min(m.num_beams, 1 << 18) // NSLOTS, 1) if device.is_cuda else 1
+        )
         self._no_beam_load = wp.zeros(1, dtype=vec4, device=device)  # step_cells writes no per-beam loads
         self._all_active = wp.ones(m.num_samples, dtype=wp.int32, device=device)  # diagnostics
         self._scalars = {
@@ -100,7 +107,7 @@ class Solver:
         m, s, k, c = self.model, self.state, self.kernels, self._scalars
         pred_in, pred_out = self.pos_pred[parity], self.pos_pred[1 - parity]
         return {
-            "reset_count": self._launch(k.reset_count, 1, [self.contact_count]),
+            "reset_count": self._launch(k.reset_count, NSLOTS, [self.contact_count]),
             "beam_pass": self._launch(
                 k.beam_pass, m.num_beams, self._beam_pass_inputs(s.sample_active, c["breaking"], pred_in)
             ),
