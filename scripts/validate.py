@@ -28,6 +28,18 @@ REFERENCE_RATE = 1e-5  # the slowest constant rate: the reference of the rate an
 # Weak adhesion needs about 4x the shrinkage of D_s/<D_b> = 0.08 to reach d = 0.4 (R = 15: strain
 # 0.11 against 0.03) while its d_c is small; its cases stop at d = 0.3 to halve their cost.
 WEAK_ADHESION, WEAK_D_MAX = 2e-3, 0.3
+# Strong adhesion reaches d = 0.4 at a third of that shrinkage, but its transition lies near bond
+# percolation (d_c = 0.66 on this lattice): its cases go on to d = 0.8 (R = 10: strain 0.014).
+STRONG_ADHESION, STRONG_D_MAX = 1.0, 0.8
+
+
+def d_max_for(adhesion: float) -> dict:
+    """The damage a case of this adhesion stops at, where it differs from --d-max."""
+    if adhesion <= WEAK_ADHESION:
+        return {"d_max": WEAK_D_MAX}
+    if adhesion >= STRONG_ADHESION:
+        return {"d_max": STRONG_D_MAX}
+    return {}
 
 
 @dataclass(frozen=True)
@@ -46,7 +58,7 @@ def studies(adhesions=(1e-3, 0.08, 5.0)) -> dict[str, list[Case]]:
     out: dict[str, list[Case]] = {}
 
     def base(a, **more):
-        return {"adhesion": a, **({"d_max": WEAK_D_MAX} if a <= WEAK_ADHESION else {}), **more}
+        return {"adhesion": a, **d_max_for(a), **more}
 
     def ref(a):
         return Case(f"a{_adh(a)}_rate1e-05", base(a, rate=REFERENCE_RATE))
@@ -56,6 +68,8 @@ def studies(adhesions=(1e-3, 0.08, 5.0)) -> dict[str, list[Case]]:
         out["rate"].append(ref(a))
         for s in (2e-5, 4e-5, 8e-5):
             out["rate"].append(Case(f"a{_adh(a)}_rate{s:.0e}", base(a, rate=s), ref(a).name))
+    # d_c against adhesion (item 5), and at 0.08 and R = 120 the calibration point (item 4)
+    out["adhesion"] = [ref(a) for a in adhesions]
     middle = ref(0.08)
     out["dt"] = [middle, Case("a0p08_rate1e-05_cdt0p05", base(0.08, rate=REFERENCE_RATE, c_dt=0.05), middle.name)]
     out["damping"] = [middle] + [
