@@ -51,3 +51,15 @@ def test_compare_stats_same_and_different(tmp_path):
     assert same["m_av"]["within_2"] > 0.8
     assert other["m_av"]["max_z"] > 3 * same["m_av"]["max_z"]
     assert compare_stats(stats["a"], stats["a"])["d_c"]["difference"] == 0
+
+
+def test_validation_catalogue_damage_ranges_and_shared_references():
+    catalogue = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((1e-3, 0.08, 5.0))
+    by_name = {c.name: c for cases in catalogue.values() for c in cases}
+    # weak adhesion stops early, strong adhesion goes on past bond percolation (d_c = 0.66)
+    assert by_name["a0p001_rate1e-05"].overrides["d_max"] == 0.3
+    assert by_name["a5_rate8e-05"].overrides["d_max"] == 0.8
+    assert "d_max" not in by_name["a0p08_rate1e-05"].overrides
+    # every reference named exists, and the adhesion study reuses the rate study's references
+    assert all(c.reference in by_name for c in by_name.values() if c.reference)
+    assert {c.name for c in catalogue["adhesion"]} <= {c.name for c in catalogue["rate"]}
