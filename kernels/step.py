@@ -91,8 +91,13 @@ class StepKernels:
         self.__dict__.update(kernels)
 
 
-def make_step_kernels(scalar):
-    """Build the step kernels for ``scalar`` (wp.float32 or wp.float64)."""
+def make_step_kernels(scalar, step_cells_max_registers=None):
+    """Build the step kernels for ``scalar`` (wp.float32 or wp.float64).
+
+    ``step_cells_max_registers`` caps the registers per thread of ``step_cells`` on CUDA (Warp's
+    ``cuda_max_registers``; ignored on the CPU): a tuning experiment of issue 5, where that kernel's
+    occupancy is limited by its registers. None leaves the choice to the compiler (the default).
+    """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
@@ -416,7 +421,10 @@ def make_step_kernels(scalar):
                     cell_vertex_start, vertex_local, pos_pred, contact_modulus,
                 )
 
-    @wp.kernel
+    # a capped variant gets a module of its own, so that building it leaves the shared module (and
+    # its compiled binaries) as it was
+    capped = step_cells_max_registers is not None
+    @(wp.kernel(cuda_max_registers=step_cells_max_registers, module="unique") if capped else wp.kernel)
     def step_cells(
         cell_sample: wp.array(dtype=int),
         cell_mass: wp.array(dtype=scalar),
@@ -676,3 +684,14 @@ def make_step_kernels(scalar):
 
 
 STEP_KERNELS = {wp.float32: make_step_kernels(wp.float32), wp.float64: make_step_kernels(wp.float64)}
+_TUNED_KERNELS = {}
+
+
+def step_kernels(scalar, step_cells_max_registers=None):
+    """The step kernels of ``scalar``; with a register cap, a variant built once per cap."""
+    if step_cells_max_registers is None:
+        return STEP_KERNELS[scalar]
+    key = (scalar, int(step_cells_max_registers))
+    if key not in _TUNED_KERNELS:
+        _TUNED_KERNELS[key] = make_step_kernels(scalar, key[1])
+    return _TUNED_KERNELS[key]

@@ -11,6 +11,7 @@ Speed is measured here and reported, never asserted in tests.
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import numpy as np
@@ -115,7 +116,10 @@ def _kernel_times(solver, steps) -> dict:
     results = wp.timing_end()
     out = {}
     for r in results:
-        key = next((k for k in names if k in r.name), r.name)
+        key = next((k for k in names if k in r.name), None)
+        if key is None:  # a kernel outside the step (prime_cells, ...): its name without Warp's decorations
+            found = re.search(r"__locals__(\w+?)_[0-9a-f]{8}", r.name)
+            key = found.group(1) if found else r.name
         out[key] = out.get(key, 0.0) + r.elapsed / steps
     return out
 
@@ -131,11 +135,13 @@ def _set_rate(solver, rate):
 
 
 def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, precision="float32",
-                  damage=0.2, rate=1e-5, drive_rate=1e-3, chunk=500, seed=0, progress=True) -> dict:
+                  damage=0.2, rate=1e-5, drive_rate=1e-3, chunk=500, seed=0, progress=True,
+                  max_registers=None) -> dict:
     """Time the real solver at rest and after driving to ``damage``; returns a JSON-able dict.
 
     Both timed phases run at the shrinking rate ``rate``; between them the ensemble is driven to
     ``damage`` at the faster ``drive_rate`` (the kernels do the same work at any rate).
+    ``max_registers`` caps the registers per thread of ``step_cells`` on CUDA (a tuning experiment).
     """
     import warp as wp
 
@@ -155,7 +161,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     lattice_time = time.perf_counter() - t0
     free_before = dev.free_memory if dev.is_cuda else None
     model = build_model(lattices, params, lattice_seeds=seeds, omega_max=omegas)
-    solver = Solver(model)
+    solver = Solver(model, step_cells_max_registers=max_registers)
     memory = (free_before - dev.free_memory) if dev.is_cuda else None
     bytes_model = byte_model(model)
     copy_bw = copy_bandwidth(dev)
@@ -194,6 +200,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "beams": model.num_beams,
         "lattice_seconds": lattice_time,
         "chunk_steps": chunk,
+        "step_cells_max_registers": max_registers,
         "copy_bandwidth": copy_bw,
         "bytes_per_step_model": bytes_model,
         "device_memory_bytes": memory,
@@ -222,10 +229,14 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--precision", default="float32")
     parser.add_argument("--damage", type=float, default=0.2, help="damage of the second timed phase")
+    parser.add_argument("--max-registers", type=int, default=None,
+                        help="cap the registers per thread of step_cells on CUDA (tuning experiment)")
     parser.add_argument("-o", "--output", default=None, help="JSON file (default: print)")
     args = parser.parse_args(argv)
+    if args.max_registers is not None and not 16 <= args.max_registers <= 255:
+        parser.error(f"--max-registers must be an integer in [16, 255], got {args.max_registers}")
     result = run_benchmark(radius=args.radius, samples=args.samples, device=args.device, steps=args.steps,
-                           precision=args.precision, damage=args.damage)
+                           precision=args.precision, damage=args.damage, max_registers=args.max_registers)
     text = json.dumps(result, indent=1)
     if args.output:
         with open(args.output, "w") as fh:

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import warp as wp
 
-from .kernels.step import COUNTER_STRIDE, NSLOTS, STEP_KERNELS, contact_list_capacity
+from .kernels.step import COUNTER_STRIDE, NSLOTS, contact_list_capacity, step_kernels
 from .state import State
 
 __all__ = ["Solver"]
@@ -28,12 +28,14 @@ class Solver:
     Args:
         model: The static arrays (``build_model``).
         state: Initial state; a fresh (unstrained, resting) one by default.
+        step_cells_max_registers: Register cap of the per-cell kernel on CUDA, for tuning
+            (``shrinkwarp bench --max-registers``); None: the compiler's choice.
     """
 
-    def __init__(self, model, state: State | None = None):
+    def __init__(self, model, state: State | None = None, *, step_cells_max_registers: int | None = None):
         self.model = model
         self.state = state if state is not None else State(model)
-        self.kernels = STEP_KERNELS[model.scalar]
+        self.kernels = step_kernels(model.scalar, step_cells_max_registers)
         p = model.params
         scalar = model.scalar
         device = model.device

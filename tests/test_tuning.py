@@ -1,0 +1,34 @@
+"""The register cap of step_cells (a tuning experiment of issue 5) changes no result."""
+
+import numpy as np
+import warp as wp
+
+from helpers import make_solver
+from shrinkwarp.kernels.step import STEP_KERNELS, step_kernels
+
+
+def _state(solver):
+    s = solver.state
+    return [a.numpy() for a in (s.gear_u, s.gear_phi, s.beam_break_step, s.beam_break_value, s.sample_broken)]
+
+
+def test_capped_variant_is_built_once_and_apart():
+    assert step_kernels(wp.float32) is STEP_KERNELS[wp.float32]
+    capped = step_kernels(wp.float32, 40)
+    assert step_kernels(wp.float32, 40) is capped
+    assert capped.step_cells is not STEP_KERNELS[wp.float32].step_cells
+    assert capped.step_cells.options["cuda_max_registers"] == 40
+    assert capped.beam_pass is not STEP_KERNELS[wp.float32].beam_pass  # a whole set, same signatures
+
+
+def test_register_cap_gives_the_same_run(cuda_device):
+    # CUDA only: the cap is a CUDA option (the CPU build ignores it, and compiling the variant's
+    # module for the CPU would cost the suite 17 s for nothing)
+    kwargs = dict(radius=5.0, samples=2, device=cuda_device, rate=1e-3, d_max=0.3)
+    plain, capped = make_solver(**kwargs), make_solver(step_cells_max_registers=40, **kwargs)
+    for _ in range(4):
+        plain.simulate(250)
+        capped.simulate(250)
+    assert plain.counters()["broken"].sum() > 0
+    for a, b in zip(_state(plain), _state(capped)):
+        np.testing.assert_array_equal(a, b)
