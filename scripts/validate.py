@@ -17,6 +17,7 @@ writes OUT/report.md: each case against its reference (``shrinkwarp.analysis.com
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import json
 import shutil
 import sys
@@ -191,6 +192,9 @@ def main(argv=None) -> int:
     parser.add_argument("--keep-raw", action="store_true")
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--report", action="store_true", help="write OUT/report.md and print it")
+    parser.add_argument("--cases", default=None,
+                        help="only the cases whose names match this shell pattern (e.g. '*damp0p2'): to share a "
+                             "study between processes or machines")
     args = parser.parse_args(argv)
     catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")))
     unknown = [s for s in args.studies if s not in catalogue]
@@ -202,6 +206,10 @@ def main(argv=None) -> int:
     cases: list[Case] = []
     for s in args.studies:
         cases += [c for c in catalogue[s] if c not in cases]
+    if args.cases is not None:
+        cases = [c for c in cases if fnmatch.fnmatchcase(c.name, args.cases)]
+        if not cases:
+            parser.error(f"no case of {', '.join(args.studies)} matches --cases {args.cases!r}")
     for case in cases:
         if (args.out / f"{case.name}_stats.h5").is_file():
             continue
