@@ -129,7 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="cell-steps per second of one worker, or a `shrinkwarp bench` JSON file, for the dry run's "
                          "time estimate (the mean of its two phases is used)")
     sw.add_argument("--strain-estimate", default="0.03",
-                    help="shrinkage at which a realisation stops, for the dry run's estimate (default 0.03)")
+                    help="shrinkage at which a realisation stops, for the dry run's estimate (default 0.03; "
+                         "an [[override]] with strain_estimate sets it for its grid points)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
 
     col = sub.add_parser(
@@ -371,7 +372,7 @@ def _cmd_sweep(args) -> int:
         for job in jobs:
             p = job.params
             done = is_complete(job.path)
-            cost = estimate_cell_steps(job, strain=strain)
+            cost = estimate_cell_steps(job, strain=job.strain_estimate or strain)
             total += 0.0 if done else cost
             eta = f", ~{cost / rate:.0f} s" if rate else ""
             print(f"{job.name}: R = {p.radius:g}, adhesion = {p.adhesion:g}, realisations "

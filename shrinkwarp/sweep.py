@@ -20,6 +20,11 @@ one big run)::
     radius = [30, 60]
     adhesion = [0.08, 1.0]
 
+    [[override]]             # optional, any number, applied in order: grid points that match
+    where = {adhesion = [1.0, 5.0]}   # (a value or a list of values per grid key)
+    set = {d_max = 0.8}               # get these Params fields
+    strain_estimate = 0.014           # and this shrinkage for the --dry-run estimate
+
 Each job writes its own run file. A job whose file is complete is skipped, so rerunning a
 finished sweep does no work; a job with a checkpoint resumes from it; a job on a worker that dies
 is rerun elsewhere (and resumes from its checkpoint). By default the jobs run on a LocalCluster on
@@ -48,14 +53,15 @@ class Job:
     params: Params
     path: Path
     checkpoint_every: int
+    strain_estimate: float | None = None  # shrinkage to d_max for --dry-run, from an [[override]]
 
 
 def load_campaign(path) -> dict:
     """Read and check a campaign file; raises ParameterError naming the problem."""
     data = read_toml(path, "campaign")
-    unknown = set(data) - {"campaign", "base", "grid"}
+    unknown = set(data) - {"campaign", "base", "grid", "override"}
     if unknown:
-        raise ParameterError("campaign", "tables [campaign], [base] and [grid]", ", ".join(sorted(unknown)))
+        raise ParameterError("campaign", "tables [campaign], [base], [grid] and [[override]]", ", ".join(sorted(unknown)))
     campaign = data.get("campaign", {})
     for key in campaign:
         if key not in ("name", "output_dir", "samples", "samples_per_job", "checkpoint_every"):
@@ -67,7 +73,30 @@ def load_campaign(path) -> dict:
     for key, values in data.get("grid", {}).items():
         if not isinstance(values, list) or not values:
             raise ParameterError(f"grid.{key}", "a non-empty list", values)
+    overrides = data.get("override", [])
+    if not isinstance(overrides, list):
+        raise ParameterError("override", "an array of tables, [[override]]", overrides)
+    for n, o in enumerate(overrides):
+        name = f"override[{n}]"
+        if not isinstance(o, dict) or set(o) - {"where", "set", "strain_estimate"} or "where" not in o:
+            raise ParameterError(name, "a table with where = {...} and set = {...} and/or strain_estimate", o)
+        where, values = o["where"], o.get("set", {})
+        if not isinstance(where, dict) or not where or set(where) - set(data.get("grid", {})):
+            raise ParameterError(f"{name}.where", "a table of grid keys", where)
+        if not isinstance(values, dict):
+            raise ParameterError(f"{name}.set", "a table of Params fields", values)
+        for key in values:
+            if key.replace("-", "_") not in PARAM_NAMES or key in ("samples", "first_sample") or key in data.get("grid", {}):
+                raise ParameterError(f"{name}.set", "Params fields other than samples, first_sample and the grid keys", key)
+        if "strain_estimate" in o:
+            v = o["strain_estimate"]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
+                raise ParameterError(f"{name}.strain_estimate", "a number in (0, 1)", v)
     return data
+
+
+def _matches(where: dict, point: dict) -> bool:
+    return all(point[k] in (v if isinstance(v, list) else [v]) for k, v in where.items())
 
 
 def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
@@ -89,15 +118,22 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
     grid = {k.replace("-", "_"): v for k, v in campaign.get("grid", {}).items()}
     keys = sorted(grid)
     jobs = []
+    overrides = campaign.get("override", [])
     for point in itertools.product(*(grid[k] for k in keys)):
         values = dict(base, **dict(zip(keys, point)))
+        strain = None
+        for o in overrides:
+            if _matches(o["where"], dict(zip(keys, point))):
+                values.update({k.replace("-", "_"): v for k, v in o.get("set", {}).items()})
+                strain = o.get("strain_estimate", strain)
         label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in zip(keys, point))
         for j in range(math.ceil(samples / per_job)):
             first = j * per_job
             count = min(per_job, samples - first)
             params = Params(**values, samples=count, first_sample=first)
             stem = f"{name}_{label}_s{first:05d}" if label else f"{name}_s{first:05d}"
-            jobs.append(Job(name=stem, params=params, path=out / f"{stem}.h5", checkpoint_every=every))
+            jobs.append(Job(name=stem, params=params, path=out / f"{stem}.h5", checkpoint_every=every,
+                            strain_estimate=strain))
     return jobs
 
 

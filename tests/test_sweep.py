@@ -142,3 +142,40 @@ def test_paper_campaign_expands():
     assert len(jobs) == 4 * 8 * 4
     assert {j.params.radius for j in jobs} == {30, 60, 90, 120}
     assert sum(j.params.samples for j in jobs if j.params.radius == 60 and j.params.adhesion == 0.08) == 100
+
+
+def test_overrides_set_parameters_of_matching_points(tmp_path):
+    path = tmp_path / "o.toml"
+    path.write_text(
+        "[campaign]\nname = 'o'\nsamples = 2\n[base]\nd_max = 0.4\n[grid]\nradius = [5, 6]\nadhesion = [0.08, 1.0, 5.0]\n"
+        "[[override]]\nwhere = {adhesion = [1.0, 5.0]}\nset = {d_max = 0.8}\nstrain_estimate = 0.014\n"
+        "[[override]]\nwhere = {adhesion = 5.0, radius = 6}\nset = {rate = 2e-5}\n"
+    )
+    jobs = {(j.params.radius, j.params.adhesion): j for j in expand_jobs(load_campaign(path), root=tmp_path)}
+    assert jobs[5, 0.08].params.d_max == 0.4 and jobs[5, 0.08].strain_estimate is None
+    assert jobs[5, 1.0].params.d_max == 0.8 and jobs[6, 5.0].params.d_max == 0.8
+    assert jobs[5, 5.0].params.rate == 1e-5 and jobs[6, 5.0].params.rate == 2e-5  # later overrides add to earlier
+    assert jobs[6, 5.0].strain_estimate == 0.014
+
+
+@pytest.mark.parametrize("text, name", [
+    ("[[override]]\nset = {d_max = 0.8}\n", "override[0]"),
+    ("[[override]]\nwhere = {adhesion = 1.0}\nset = {d_max = 0.8}\n", "override[0].where"),
+    ("[[override]]\nwhere = {radius = 5}\nset = {radius = 6}\n", "override[0].set"),
+    ("[[override]]\nwhere = {radius = 5}\nset = {frobnicate = 1}\n", "override[0].set"),
+    ("[[override]]\nwhere = {radius = 5}\nstrain_estimate = 2\n", "override[0].strain_estimate"),
+])
+def test_bad_overrides(tmp_path, text, name):
+    path = tmp_path / "bad.toml"
+    path.write_text("[grid]\nradius = [5]\n" + text)
+    with pytest.raises(ParameterError) as info:
+        load_campaign(path)
+    assert info.value.name == name
+
+
+def test_paper_campaign_damage_ranges():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
+    d_max = {j.params.adhesion: j.params.d_max for j in expand_jobs(load_campaign(path), root=path.parent)}
+    assert d_max == {0.001: 0.3, 0.0016: 0.3, 0.008: 0.4, 0.02: 0.4, 0.08: 0.4, 0.3: 0.8, 1.0: 0.8, 5.0: 0.8}
