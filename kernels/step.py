@@ -27,6 +27,7 @@ in the fixed order of the cell's CSR row. No float atomics: the only atomics cou
 GPU run repeats bit for bit.
 """
 
+import operator
 from typing import Any
 
 import warp as wp
@@ -691,7 +692,10 @@ def step_kernels(scalar, step_cells_max_registers=None):
     """The step kernels of ``scalar``; with a register cap, a variant built once per cap."""
     if step_cells_max_registers is None:
         return STEP_KERNELS[scalar]
-    key = (scalar, int(step_cells_max_registers))
+    cap = operator.index(step_cells_max_registers)  # an int, not a float or a bool passed by mistake
+    if isinstance(step_cells_max_registers, bool) or not 16 <= cap <= 255:
+        raise ValueError(f"step_cells_max_registers must be an integer in [16, 255], got {step_cells_max_registers!r}")
+    key = (scalar, cap)
     if key not in _TUNED_KERNELS:
         _TUNED_KERNELS[key] = make_step_kernels(scalar, key[1])
     return _TUNED_KERNELS[key]

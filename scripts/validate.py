@@ -30,7 +30,7 @@ REFERENCE_RATE = 1e-5  # the slowest constant rate: the reference of the rate an
 # 0.11 against 0.03) while its d_c is small; its cases stop at d = 0.3 to halve their cost.
 WEAK_ADHESION, WEAK_D_MAX = 2e-3, 0.3
 # Strong adhesion reaches d = 0.4 at a third of that shrinkage, but its transition lies near bond
-# percolation (d_c = 0.66 on this lattice): its cases go on to d = 0.8 (R = 10: strain 0.014).
+# percolation (d_c = 0.66 on this lattice): its cases go on to d = 0.8 (R = 10 and 15: strain 0.014).
 STRONG_ADHESION, STRONG_D_MAX = 1.0, 0.8
 
 
@@ -54,12 +54,15 @@ def _adh(a: float) -> str:
     return f"{a:g}".replace(".", "p").replace("-", "m")
 
 
-def studies(adhesions=(1e-3, 0.08, 5.0)) -> dict[str, list[Case]]:
-    """Every study's cases; names encode the parameters so that studies share reference runs."""
+def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None) -> dict[str, list[Case]]:
+    """Every study's cases; names encode the parameters so that studies share reference runs.
+
+    ``d_max``: every case stops there; None: at 0.4, or where ``d_max_for`` says for its adhesion.
+    """
     out: dict[str, list[Case]] = {}
 
     def base(a, **more):
-        return {"adhesion": a, **d_max_for(a), **more}
+        return {"adhesion": a, **(d_max_for(a) if d_max is None else {"d_max": d_max}), **more}
 
     def ref(a):
         return Case(f"a{_adh(a)}_rate1e-05", base(a, rate=REFERENCE_RATE))
@@ -109,18 +112,34 @@ def _read_summary(out: Path) -> dict[str, dict]:
     return {row["case"]: row for row in rows}
 
 
+def case_params(case: Case, args):
+    from shrinkwarp.params import Params
+
+    return Params(**dict(radius=args.radius, samples=args.samples, seed=args.seed, device=args.device,
+                         snapshot_damages=()), **case.overrides)
+
+
+def stale_reason(case: Case, args, out: Path) -> str | None:
+    """For a case whose statistics are in OUT: the parameters (other than the device and the chunk
+    length) in which its summary line differs from what this invocation would run; None if none."""
+    row = _read_summary(out).get(case.name)
+    if row is None:
+        return "no line in summary.jsonl"
+    wanted = json.loads(json.dumps(case_params(case, args).to_dict()))
+    saved = row["params"]
+    differ = [k for k in sorted(set(saved) | set(wanted))
+              if k not in ("device", "chunk_steps") and saved.get(k) != wanted.get(k)]
+    return ", ".join(f"{k} {saved.get(k)!r} there, {wanted.get(k)!r} here" for k in differ) or None
+
+
 def run_case(case: Case, args, out: Path, work: Path) -> dict:
     import numpy as np
 
     from shrinkwarp.analysis.stats import analyze_run, write_stats
     from shrinkwarp.io import open_run
-    from shrinkwarp.params import Params
     from shrinkwarp.run import run_ensemble
 
-    kwargs = dict(radius=args.radius, samples=args.samples, seed=args.seed, device=args.device,
-                  d_max=args.d_max, snapshot_damages=())
-    kwargs.update(case.overrides)
-    params = Params(**kwargs)
+    params = case_params(case, args)
     raw = work / f"{case.name}.h5"
     summary = run_ensemble(params, raw, progress=not args.quiet, checkpoint_every=args.checkpoint_every,
                            resume=(work / f"{case.name}.h5.ckpt").is_file())
@@ -182,7 +201,8 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cuda:0")
-    parser.add_argument("--d-max", type=float, default=0.4)
+    parser.add_argument("--d-max", type=float, default=None,
+                        help="stop every case at this damage (default: 0.4, 0.3 for adhesion <= 2e-3, 0.8 for >= 1)")
     parser.add_argument("--adhesions", default="0.001,0.08,5", help="comma-separated D_s/<D_b> of the rate and protocol studies")
     parser.add_argument("--out", type=Path, default=Path("docs/results/validation"))
     parser.add_argument("--work", type=Path, default=Path("validation_work"))
@@ -196,22 +216,27 @@ def main(argv=None) -> int:
                         help="only the cases whose names match this shell pattern (e.g. '*damp0p2'): to share a "
                              "study between processes or machines")
     args = parser.parse_args(argv)
-    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")))
+    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max)
     unknown = [s for s in args.studies if s not in catalogue]
     if unknown:
         parser.error(f"unknown study {', '.join(unknown)}; choose from {', '.join(catalogue)}")
-    args.out.mkdir(parents=True, exist_ok=True)
-    args.work.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
     cases: list[Case] = []
     for s in args.studies:
         cases += [c for c in catalogue[s] if c not in cases]
     if args.cases is not None:
         cases = [c for c in cases if fnmatch.fnmatchcase(c.name, args.cases)]
         if not cases:
-            parser.error(f"no case of {', '.join(args.studies)} matches --cases {args.cases!r}")
+            parser.error(f"no case of {', '.join(args.studies) or 'the studies named'} matches --cases {args.cases!r}")
+    done = [c for c in cases if (args.out / f"{c.name}_stats.h5").is_file()]
+    stale = [(c, why) for c in done if (why := stale_reason(c, args, args.out))]
+    if stale:  # reusing them would pass other parameters off as these
+        parser.error(f"{args.out} holds results of other parameters: "
+                     + "; ".join(f"{c.name}: {why}" for c, why in stale) + " (use another --out)")
+    args.out.mkdir(parents=True, exist_ok=True)
+    args.work.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
     for case in cases:
-        if (args.out / f"{case.name}_stats.h5").is_file():
+        if case in done:
             continue
         if args.budget is not None and time.perf_counter() - start > args.budget:
             print(f"budget of {args.budget:.0f} s spent: {case.name} and later cases not started", file=sys.stderr)

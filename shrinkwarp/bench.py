@@ -161,6 +161,8 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     lattice_time = time.perf_counter() - t0
     free_before = dev.free_memory if dev.is_cuda else None
     model = build_model(lattices, params, lattice_seeds=seeds, omega_max=omegas)
+    if not dev.is_cuda:
+        max_registers = None  # a CUDA option: the CPU build would ignore it
     solver = Solver(model, step_cells_max_registers=max_registers)
     memory = (free_before - dev.free_memory) if dev.is_cuda else None
     bytes_model = byte_model(model)

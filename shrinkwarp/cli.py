@@ -364,7 +364,7 @@ def _cmd_sweep(args) -> int:
     workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1", lambda v: v >= 1)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
     if args.dry_run:
-        from .sweep import estimate_cell_steps
+        from .sweep import estimate_cell_steps, stale_reason
 
         rate = _throughput(args.throughput)
         strain = _number(args.strain_estimate, "strain_estimate", float, "a number in (0, 1)", lambda v: 0 < v < 1)
@@ -372,12 +372,13 @@ def _cmd_sweep(args) -> int:
         for job in jobs:
             p = job.params
             done = is_complete(job.path)
+            stale = stale_reason(job) if done else None
             cost = estimate_cell_steps(job, strain=job.strain_estimate or strain)
             total += 0.0 if done else cost
             eta = f", ~{cost / rate:.0f} s" if rate else ""
             print(f"{job.name}: R = {p.radius:g}, adhesion = {p.adhesion:g}, realisations "
                   f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device}, ~{cost:.2g} cell-steps{eta} "
-                  f"-> {job.path} [{'done' if done else 'to run'}]")
+                  f"-> {job.path} [{f'stale: {stale}' if stale else 'done' if done else 'to run'}]")
         left = sum(not is_complete(j.path) for j in jobs)
         summary = f"{len(jobs)} jobs, {left} to run, ~{total:.3g} cell-steps"
         if rate:

@@ -62,13 +62,23 @@ def load_campaign(path) -> dict:
     unknown = set(data) - {"campaign", "base", "grid", "override"}
     if unknown:
         raise ParameterError("campaign", "tables [campaign], [base], [grid] and [[override]]", ", ".join(sorted(unknown)))
+    # TOML keys may be written d-max or d_max: normalise every parameter name once, before any check
+    for table in ("base", "grid"):
+        if table in data:
+            data[table] = _normalised(data[table], table)
+    if isinstance(data.get("override"), list):
+        for o in data["override"]:
+            if isinstance(o, dict):
+                for part in ("where", "set"):
+                    if isinstance(o.get(part), dict):
+                        o[part] = _normalised(o[part], "override")
     campaign = data.get("campaign", {})
     for key in campaign:
         if key not in ("name", "output_dir", "samples", "samples_per_job", "checkpoint_every"):
             raise ParameterError("campaign", "keys name, output_dir, samples, samples_per_job, checkpoint_every", key)
     for table in ("base", "grid"):
         for key in data.get(table, {}):
-            if key.replace("-", "_") not in PARAM_NAMES or key in ("samples", "first_sample"):
+            if key not in PARAM_NAMES or key in ("samples", "first_sample"):
                 raise ParameterError(table, "Params fields other than samples and first_sample", key)
     for key, values in data.get("grid", {}).items():
         if not isinstance(values, list) or not values:
@@ -76,23 +86,45 @@ def load_campaign(path) -> dict:
     overrides = data.get("override", [])
     if not isinstance(overrides, list):
         raise ParameterError("override", "an array of tables, [[override]]", overrides)
+    grid = data.get("grid", {})
     for n, o in enumerate(overrides):
         name = f"override[{n}]"
-        if not isinstance(o, dict) or set(o) - {"where", "set", "strain_estimate"} or "where" not in o:
+        if (not isinstance(o, dict) or set(o) - {"where", "set", "strain_estimate"} or "where" not in o
+                or not ({"set", "strain_estimate"} & set(o))):
             raise ParameterError(name, "a table with where = {...} and set = {...} and/or strain_estimate", o)
         where, values = o["where"], o.get("set", {})
-        if not isinstance(where, dict) or not where or set(where) - set(data.get("grid", {})):
+        if not isinstance(where, dict) or not where or set(where) - set(grid):
             raise ParameterError(f"{name}.where", "a table of grid keys", where)
+        for key, wanted in where.items():
+            for v in wanted if isinstance(wanted, list) else [wanted]:
+                if isinstance(v, (list, dict)) or v not in grid[key]:  # a typo would otherwise match nothing
+                    raise ParameterError(f"{name}.where.{key}", f"values of grid.{key} {grid[key]}", v)
         if not isinstance(values, dict):
             raise ParameterError(f"{name}.set", "a table of Params fields", values)
         for key in values:
-            if key.replace("-", "_") not in PARAM_NAMES or key in ("samples", "first_sample") or key in data.get("grid", {}):
+            if key not in PARAM_NAMES or key in ("samples", "first_sample") or key in grid:
                 raise ParameterError(f"{name}.set", "Params fields other than samples, first_sample and the grid keys", key)
+        try:  # a bad value is named here, with its override, not later by the job it reaches
+            Params(**{**data.get("base", {}), **{k: v[0] for k, v in grid.items()}, **values})
+        except ParameterError as exc:
+            raise ParameterError(f"{name}.set.{exc.name}", exc.accepted, values.get(exc.name)) from None
         if "strain_estimate" in o:
             v = o["strain_estimate"]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
                 raise ParameterError(f"{name}.strain_estimate", "a number in (0, 1)", v)
     return data
+
+
+def _normalised(table, name):
+    if not isinstance(table, dict):
+        raise ParameterError(name, "a table", table)
+    out = {}
+    for key, value in table.items():
+        norm = key.replace("-", "_")
+        if norm in out:
+            raise ParameterError(name, "each parameter once", key)
+        out[norm] = value
+    return out
 
 
 def _matches(where: dict, point: dict) -> bool:
@@ -168,6 +200,27 @@ def is_complete(path: Path) -> bool:
         return False
 
 
+def stale_reason(job: Job) -> str | None:
+    """For a finished job file made with other parameters than the job's (an edited campaign, an
+    override added later): which ones differ; None if they agree or the file is not finished.
+    The device and the chunk length do not count (they do not change the physics)."""
+    import json
+
+    from .io import RunFileError, open_run
+
+    try:
+        with open_run(job.path) as f:
+            saved = json.loads(f.attrs["params_json"])
+    except (RunFileError, KeyError):
+        return None
+    wanted = json.loads(json.dumps(job.params.to_dict(), sort_keys=True))
+    differ = [k for k in sorted(set(saved) | set(wanted))
+              if k not in ("device", "chunk_steps") and saved.get(k) != wanted.get(k)]
+    if not differ:
+        return None
+    return ", ".join(f"{k} {saved.get(k)!r} in the file, {wanted.get(k)!r} in the campaign" for k in differ)
+
+
 def run_job(job: Job) -> dict:
     """Run (or resume, or skip) one job on this worker; returns what happened."""
     from .run import checkpoint_path, run_ensemble
@@ -203,6 +256,12 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
     from distributed import Client, LocalCluster, as_completed
     from tqdm.auto import tqdm
 
+    stale = [(job, why) for job in jobs if (why := stale_reason(job))]
+    if stale:  # skipping them would pass old results off as the campaign's
+        listed = "; ".join(f"{job.path.name}: {why}" for job, why in stale[:5])
+        more = f" (and {len(stale) - 5} more)" if len(stale) > 5 else ""
+        raise ParameterError("campaign", "finished job files made with the campaign's parameters "
+                             f"(move them away, or restore the campaign): {listed}{more}")
     todo = [job for job in jobs if not is_complete(job.path)]
     records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
     if not todo:

@@ -60,6 +60,30 @@ def test_validation_catalogue_damage_ranges_and_shared_references():
     assert by_name["a0p001_rate1e-05"].overrides["d_max"] == 0.3
     assert by_name["a5_rate8e-05"].overrides["d_max"] == 0.8
     assert "d_max" not in by_name["a0p08_rate1e-05"].overrides
-    # every reference named exists, and the adhesion study reuses the rate study's references
+    # every reference named exists
     assert all(c.reference in by_name for c in by_name.values() if c.reference)
-    assert {c.name for c in catalogue["adhesion"]} <= {c.name for c in catalogue["rate"]}
+    # one --d-max for all
+    fixed = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((1e-3, 5.0), 0.5)
+    assert {c.overrides["d_max"] for cases in fixed.values() for c in cases} == {0.5}
+
+
+def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
+    import pytest
+
+    from shrinkwarp.params import Params
+
+    main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
+    argv = ["dt", "--radius", "15", "--samples", "8", "--device", "cpu", "--adhesions", "0.08",
+            "--out", str(tmp_path / "out"), "--work", str(tmp_path / "work"), "--cases", "a0p08_rate1e-05"]
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "a0p08_rate1e-05_stats.h5").write_bytes(b"")
+    row = {"case": "a0p08_rate1e-05", "params": Params(radius=15, samples=8, d_max=0.3, snapshot_damages=()).to_dict()}
+    (tmp_path / "out" / "summary.jsonl").write_text(json.dumps(row) + "\n")
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2 and "d_max 0.3 there, 0.4 here" in capsys.readouterr().err
+    assert main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3"]) == 0  # the same parameters: reused
+    with pytest.raises(SystemExit) as info:
+        main(argv[:-1] + ["*nothing*"])
+    assert info.value.code == 2 and "matches --cases" in capsys.readouterr().err
+    assert not (tmp_path / "work").exists() or not any((tmp_path / "work").iterdir())

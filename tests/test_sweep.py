@@ -160,6 +160,12 @@ def test_overrides_set_parameters_of_matching_points(tmp_path):
 
 @pytest.mark.parametrize("text, name", [
     ("[[override]]\nset = {d_max = 0.8}\n", "override[0]"),
+    ("[[override]]\nwhere = {radius = 5}\n", "override[0]"),
+    ("[[override]]\nwhere = {radius = 7}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
+    ("[[override]]\nwhere = {radius = [5, 7]}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
+    ("[[override]]\nwhere = {radius = '5'}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
+    ("[[override]]\nwhere = {radius = 5}\nset = {d_max = 1.5}\n", "override[0].set.d_max"),
+    ("[[override]]\nwhere = {radius = 5}\nset = {first-sample = 2}\n", "override[0].set"),
     ("[[override]]\nwhere = {adhesion = 1.0}\nset = {d_max = 0.8}\n", "override[0].where"),
     ("[[override]]\nwhere = {radius = 5}\nset = {radius = 6}\n", "override[0].set"),
     ("[[override]]\nwhere = {radius = 5}\nset = {frobnicate = 1}\n", "override[0].set"),
@@ -177,5 +183,38 @@ def test_paper_campaign_damage_ranges():
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
-    d_max = {j.params.adhesion: j.params.d_max for j in expand_jobs(load_campaign(path), root=path.parent)}
-    assert d_max == {0.001: 0.3, 0.0016: 0.3, 0.008: 0.4, 0.02: 0.4, 0.08: 0.4, 0.3: 0.8, 1.0: 0.8, 5.0: 0.8}
+    expected = {0.001: 0.3, 0.0016: 0.3, 0.008: 0.4, 0.02: 0.4, 0.08: 0.4, 0.3: 0.8, 1.0: 0.8, 5.0: 0.8}
+    jobs = expand_jobs(load_campaign(path), root=path.parent)
+    assert all(j.params.d_max == expected[j.params.adhesion] for j in jobs)
+    assert {j.params.adhesion for j in jobs} == set(expected)
+    assert {j.strain_estimate for j in jobs if j.params.adhesion == 5.0} == {0.014}
+
+
+def test_keys_may_use_hyphens_everywhere(tmp_path):
+    path = tmp_path / "h.toml"
+    path.write_text("[campaign]\nsamples = 1\n[grid]\nd-max = [0.3, 0.4]\n"
+                    "[[override]]\nwhere = {d-max = 0.3}\nset = {eps-max = 0.2}\n")
+    jobs = expand_jobs(load_campaign(path), root=tmp_path)
+    assert [(j.params.d_max, j.params.eps_max) for j in jobs] == [(0.3, 0.2), (0.4, 0.3)]
+    path.write_text("[grid]\nd_max = [0.3]\n[[override]]\nwhere = {d_max = 0.3}\nset = {d-max = 0.9}\n")
+    with pytest.raises(ParameterError) as info:  # the grid's own value may not be overridden
+        load_campaign(path)
+    assert info.value.name == "override[0].set"
+
+
+def test_finished_files_of_other_parameters_are_stale(campaign, capsys):
+    from shrinkwarp import cli
+    from shrinkwarp.run import run_ensemble
+    from shrinkwarp.sweep import stale_reason
+
+    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
+    first = jobs[0]
+    first.path.parent.mkdir(parents=True, exist_ok=True)
+    run_ensemble(first.params.replace(d_max=0.05), first.path, progress=False)
+    assert "d_max 0.05 in the file" in stale_reason(first)
+    assert stale_reason(jobs[1]) is None  # not finished: nothing to compare
+    assert cli.main(["sweep", str(campaign), "--dry-run"]) == 0
+    assert "[stale: d_max 0.05 in the file" in capsys.readouterr().out
+    assert cli.main(["sweep", str(campaign), "--quiet"]) == 2  # refuses before running anything
+    assert "move them away" in capsys.readouterr().err
+    assert not jobs[1].path.exists()

@@ -1,6 +1,7 @@
 """The register cap of step_cells (a tuning experiment of issue 5) changes no result."""
 
 import numpy as np
+import pytest
 import warp as wp
 
 from helpers import make_solver
@@ -21,11 +22,25 @@ def test_capped_variant_is_built_once_and_apart():
     assert capped.beam_pass is not STEP_KERNELS[wp.float32].beam_pass  # a whole set, same signatures
 
 
+def test_capped_variant_leaves_the_shared_module_as_it_was():
+    shared = STEP_KERNELS[wp.float32].beam_pass.module
+    before = shared.get_module_hash()
+    assert step_kernels(wp.float64, 52).step_cells.module is not shared
+    assert shared.get_module_hash() == before  # its compiled binaries stay valid
+
+
+@pytest.mark.parametrize("cap", [40.5, True, 8, 300])
+def test_bad_caps_are_refused(cap):
+    with pytest.raises((TypeError, ValueError)):
+        step_kernels(wp.float32, cap)
+
+
 def test_register_cap_gives_the_same_run(cuda_device):
     # CUDA only: the cap is a CUDA option (the CPU build ignores it, and compiling the variant's
     # module for the CPU would cost the suite 17 s for nothing)
     kwargs = dict(radius=5.0, samples=2, device=cuda_device, rate=1e-3, d_max=0.3)
     plain, capped = make_solver(**kwargs), make_solver(step_cells_max_registers=40, **kwargs)
+    assert capped.kernels.step_cells.options["cuda_max_registers"] == 40
     for _ in range(4):
         plain.simulate(250)
         capped.simulate(250)
