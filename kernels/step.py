@@ -686,6 +686,7 @@ def make_step_kernels(scalar, step_cells_max_registers=None):
 
 STEP_KERNELS = {wp.float32: make_step_kernels(wp.float32), wp.float64: make_step_kernels(wp.float64)}
 _TUNED_KERNELS = {}
+MAX_REGISTERS_RANGE = (16, 255)  # accepted register caps of step_cells (CUDA allows 255 at most)
 
 
 def step_kernels(scalar, step_cells_max_registers=None):
@@ -693,8 +694,9 @@ def step_kernels(scalar, step_cells_max_registers=None):
     if step_cells_max_registers is None:
         return STEP_KERNELS[scalar]
     cap = operator.index(step_cells_max_registers)  # an int, not a float or a bool passed by mistake
-    if isinstance(step_cells_max_registers, bool) or not 16 <= cap <= 255:
-        raise ValueError(f"step_cells_max_registers must be an integer in [16, 255], got {step_cells_max_registers!r}")
+    low, high = MAX_REGISTERS_RANGE
+    if isinstance(step_cells_max_registers, bool) or not low <= cap <= high:
+        raise ValueError(f"step_cells_max_registers must be an integer in [{low}, {high}], got {step_cells_max_registers!r}")
     key = (scalar, cap)
     if key not in _TUNED_KERNELS:
         _TUNED_KERNELS[key] = make_step_kernels(scalar, key[1])

@@ -119,17 +119,15 @@ def case_params(case: Case, args):
                          snapshot_damages=()), **case.overrides)
 
 
-def stale_reason(case: Case, args, out: Path) -> str | None:
+def stale_reason(case: Case, args, summary: dict) -> str | None:
     """For a case whose statistics are in OUT: the parameters (other than the device and the chunk
-    length) in which its summary line differs from what this invocation would run; None if none."""
-    row = _read_summary(out).get(case.name)
+    length) in which its line of ``summary`` (OUT's) differs from what this invocation would run;
+    None if none."""
+    row = summary.get(case.name)
     if row is None:
         return "no line in summary.jsonl"
-    wanted = json.loads(json.dumps(case_params(case, args).to_dict()))
-    saved = row["params"]
-    differ = [k for k in sorted(set(saved) | set(wanted))
-              if k not in ("device", "chunk_steps") and saved.get(k) != wanted.get(k)]
-    return ", ".join(f"{k} {saved.get(k)!r} there, {wanted.get(k)!r} here" for k in differ) or None
+    differ = case_params(case, args).differences(row["params"])
+    return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in differ.items()) or None
 
 
 def run_case(case: Case, args, out: Path, work: Path) -> dict:
@@ -228,7 +226,8 @@ def main(argv=None) -> int:
         if not cases:
             parser.error(f"no case of {', '.join(args.studies) or 'the studies named'} matches --cases {args.cases!r}")
     done = [c for c in cases if (args.out / f"{c.name}_stats.h5").is_file()]
-    stale = [(c, why) for c in done if (why := stale_reason(c, args, args.out))]
+    summary = _read_summary(args.out)
+    stale = [(c, why) for c in done if (why := stale_reason(c, args, summary))]
     if stale:  # reusing them would pass other parameters off as these
         parser.error(f"{args.out} holds results of other parameters: "
                      + "; ".join(f"{c.name}: {why}" for c, why in stale) + " (use another --out)")

@@ -235,8 +235,11 @@ def main(argv=None) -> int:
                         help="cap the registers per thread of step_cells on CUDA (tuning experiment)")
     parser.add_argument("-o", "--output", default=None, help="JSON file (default: print)")
     args = parser.parse_args(argv)
-    if args.max_registers is not None and not 16 <= args.max_registers <= 255:
-        parser.error(f"--max-registers must be an integer in [16, 255], got {args.max_registers}")
+    from .kernels.step import MAX_REGISTERS_RANGE
+
+    low, high = MAX_REGISTERS_RANGE  # checked before the lattices are built
+    if args.max_registers is not None and not low <= args.max_registers <= high:
+        parser.error(f"--max-registers must be an integer in [{low}, {high}], got {args.max_registers}")
     result = run_benchmark(radius=args.radius, samples=args.samples, device=args.device, steps=args.steps,
                            precision=args.precision, damage=args.damage, max_registers=args.max_registers)
     text = json.dumps(result, indent=1)

@@ -134,6 +134,19 @@ class Params:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    # fields that do not change the physics: a run may resume or be reused on another device or
+    # with other chunks
+    NEUTRAL = ("device", "chunk_steps")
+
+    def differences(self, saved: dict) -> dict:
+        """Fields (other than ``NEUTRAL``) in which ``saved``, a ``to_dict()`` stored as JSON, differs
+        from these parameters: {name: (saved value, this value)}."""
+        import json
+
+        own = json.loads(json.dumps(self.to_dict()))
+        return {k: (saved.get(k), own.get(k)) for k in sorted(saved.keys() | own.keys())
+                if k not in self.NEUTRAL and saved.get(k) != own.get(k)}
+
 
 def _check_real(value, name, accepted, ok):
     if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -190,11 +190,8 @@ def load_checkpoint(path, params: Params) -> tuple[dict, float]:
         if f.attrs.get("format") != "shrinkwarp.checkpoint":
             raise RunFileError(f"{path}: not a shrinkwarp checkpoint")
         # a job retried on another worker may run on another GPU, with other chunks: same physics
-        neutral = ("device", "chunk_steps")
-        saved = {k: v for k, v in json.loads(f.attrs["params_json"]).items() if k not in neutral}
-        wanted = {k: v for k, v in json.loads(json.dumps(params.to_dict(), sort_keys=True)).items() if k not in neutral}
-        if saved != wanted:
-            diff = sorted(k for k in saved.keys() | wanted.keys() if saved.get(k) != wanted.get(k))
+        diff = params.differences(json.loads(f.attrs["params_json"]))
+        if diff:
             raise RunFileError(f"{path}: the checkpoint was made with other parameters ({', '.join(diff)})")
         return {name: f[name][()] for name in f}, float(f.attrs["wall_time"])
 

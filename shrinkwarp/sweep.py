@@ -152,10 +152,11 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
     jobs = []
     overrides = campaign.get("override", [])
     for point in itertools.product(*(grid[k] for k in keys)):
-        values = dict(base, **dict(zip(keys, point)))
+        at = dict(zip(keys, point))
+        values = dict(base, **at)
         strain = None
         for o in overrides:
-            if _matches(o["where"], dict(zip(keys, point))):
+            if _matches(o["where"], at):
                 values.update({k.replace("-", "_"): v for k, v in o.get("set", {}).items()})
                 strain = o.get("strain_estimate", strain)
         label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in zip(keys, point))
@@ -213,12 +214,8 @@ def stale_reason(job: Job) -> str | None:
             saved = json.loads(f.attrs["params_json"])
     except (RunFileError, KeyError):
         return None
-    wanted = json.loads(json.dumps(job.params.to_dict(), sort_keys=True))
-    differ = [k for k in sorted(set(saved) | set(wanted))
-              if k not in ("device", "chunk_steps") and saved.get(k) != wanted.get(k)]
-    if not differ:
-        return None
-    return ", ".join(f"{k} {saved.get(k)!r} in the file, {wanted.get(k)!r} in the campaign" for k in differ)
+    differ = job.params.differences(saved)
+    return ", ".join(f"{k} {a!r} in the file, {b!r} in the campaign" for k, (a, b) in differ.items()) or None
 
 
 def run_job(job: Job) -> dict:

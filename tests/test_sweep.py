@@ -55,6 +55,17 @@ def test_expand_jobs(campaign):
     ("[base]\nsamples = 3\n", "base"),
     ("[campaign]\nsamples = 0\n", "campaign.samples"),
     ("[extra]\n", "campaign"),
+    ("[grid]\nradius = [5]\n[[override]]\nset = {d_max = 0.8}\n", "override[0]"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\n", "override[0]"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 7}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = [5, 7]}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = '5'}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\nset = {d_max = 1.5}\n", "override[0].set.d_max"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\nset = {first-sample = 2}\n", "override[0].set"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {adhesion = 1.0}\nset = {d_max = 0.8}\n", "override[0].where"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\nset = {radius = 6}\n", "override[0].set"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\nset = {frobnicate = 1}\n", "override[0].set"),
+    ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\nstrain_estimate = 2\n", "override[0].strain_estimate"),
 ])
 def test_bad_campaigns(tmp_path, text, name):
     path = tmp_path / "bad.toml"
@@ -156,27 +167,6 @@ def test_overrides_set_parameters_of_matching_points(tmp_path):
     assert jobs[5, 1.0].params.d_max == 0.8 and jobs[6, 5.0].params.d_max == 0.8
     assert jobs[5, 5.0].params.rate == 1e-5 and jobs[6, 5.0].params.rate == 2e-5  # later overrides add to earlier
     assert jobs[6, 5.0].strain_estimate == 0.014
-
-
-@pytest.mark.parametrize("text, name", [
-    ("[[override]]\nset = {d_max = 0.8}\n", "override[0]"),
-    ("[[override]]\nwhere = {radius = 5}\n", "override[0]"),
-    ("[[override]]\nwhere = {radius = 7}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
-    ("[[override]]\nwhere = {radius = [5, 7]}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
-    ("[[override]]\nwhere = {radius = '5'}\nset = {d_max = 0.8}\n", "override[0].where.radius"),
-    ("[[override]]\nwhere = {radius = 5}\nset = {d_max = 1.5}\n", "override[0].set.d_max"),
-    ("[[override]]\nwhere = {radius = 5}\nset = {first-sample = 2}\n", "override[0].set"),
-    ("[[override]]\nwhere = {adhesion = 1.0}\nset = {d_max = 0.8}\n", "override[0].where"),
-    ("[[override]]\nwhere = {radius = 5}\nset = {radius = 6}\n", "override[0].set"),
-    ("[[override]]\nwhere = {radius = 5}\nset = {frobnicate = 1}\n", "override[0].set"),
-    ("[[override]]\nwhere = {radius = 5}\nstrain_estimate = 2\n", "override[0].strain_estimate"),
-])
-def test_bad_overrides(tmp_path, text, name):
-    path = tmp_path / "bad.toml"
-    path.write_text("[grid]\nradius = [5]\n" + text)
-    with pytest.raises(ParameterError) as info:
-        load_campaign(path)
-    assert info.value.name == name
 
 
 def test_paper_campaign_damage_ranges():
