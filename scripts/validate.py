@@ -54,15 +54,22 @@ def _adh(a: float) -> str:
     return f"{a:g}".replace(".", "p").replace("-", "m")
 
 
-def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None) -> dict[str, list[Case]]:
+def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, list[Case]]:
     """Every study's cases; names encode the parameters so that studies share reference runs.
 
     ``d_max``: every case stops there; None: at 0.4, or where ``d_max_for`` says for its adhesion.
+    ``damping``: the gamma of every case (None: the package default); the damping study varies it
+    by a factor 2 either way. Names do not encode it: results of another gamma belong in another
+    OUT (the stale check refuses to mix them).
     """
+    from shrinkwarp.params import Params
+
     out: dict[str, list[Case]] = {}
+    gamma = Params().damping if damping is None else damping
 
     def base(a, **more):
-        return {"adhesion": a, **(d_max_for(a) if d_max is None else {"d_max": d_max}), **more}
+        fixed = {} if damping is None else {"damping": damping}
+        return {"adhesion": a, **(d_max_for(a) if d_max is None else {"d_max": d_max}), **fixed, **more}
 
     def ref(a):
         return Case(f"a{_adh(a)}_rate1e-05", base(a, rate=REFERENCE_RATE))
@@ -78,7 +85,7 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None) -> dict[str, list[Case]]:
     out["dt"] = [middle, Case("a0p08_rate1e-05_cdt0p05", base(0.08, rate=REFERENCE_RATE, c_dt=0.05), middle.name)]
     out["damping"] = [middle] + [
         Case(f"a0p08_rate1e-05_damp{_adh(g)}", base(0.08, rate=REFERENCE_RATE, damping=g), middle.name)
-        for g in (0.05, 0.2)
+        for g in (gamma / 2, gamma * 2)
     ]
     out["protocol"] = [middle]
     for a in adhesions:
@@ -202,6 +209,9 @@ def main(argv=None) -> int:
     parser.add_argument("--d-max", type=float, default=None,
                         help="stop every case at this damage (default: 0.4, 0.3 for adhesion <= 2e-3, 0.8 for >= 1)")
     parser.add_argument("--adhesions", default="0.001,0.08,5", help="comma-separated D_s/<D_b> of the rate and protocol studies")
+    parser.add_argument("--damping", type=float, default=None,
+                        help="damping gamma of every case (default: the package default); the damping study "
+                             "varies it by a factor 2")
     parser.add_argument("--out", type=Path, default=Path("docs/results/validation"))
     parser.add_argument("--work", type=Path, default=Path("validation_work"))
     parser.add_argument("--budget", type=float, default=None, help="start no case after this many seconds")
@@ -214,7 +224,9 @@ def main(argv=None) -> int:
                         help="only the cases whose names match this shell pattern (e.g. '*damp0p2'): to share a "
                              "study between processes or machines")
     args = parser.parse_args(argv)
-    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max)
+    if args.damping is not None and not args.damping > 0:
+        parser.error(f"--damping must be positive, got {args.damping}")
+    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping)
     unknown = [s for s in args.studies if s not in catalogue]
     if unknown:
         parser.error(f"unknown study {', '.join(unknown)}; choose from {', '.join(catalogue)}")

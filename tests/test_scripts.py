@@ -65,6 +65,10 @@ def test_validation_catalogue_damage_ranges_and_shared_references():
     # one --d-max for all
     fixed = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((1e-3, 5.0), 0.5)
     assert {c.overrides["d_max"] for cases in fixed.values() for c in cases} == {0.5}
+    # one --damping for all; the damping study halves and doubles it
+    damped = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((0.08,), None, 0.4)
+    assert {c.overrides["damping"] for c in damped["rate"]} == {0.4}
+    assert sorted(c.overrides["damping"] for c in damped["damping"]) == [0.2, 0.4, 0.8]
 
 
 def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
