@@ -688,16 +688,16 @@ def main(argv=None) -> int:
     for number in args.only or sorted(FIGURES):
         draw, size = DRAW[number]
         fig = Figure(figsize=size, layout="constrained")
+        path = args.output_dir / f"{FIGURES[number]}.png"
         try:
             fig, what = draw(ctx, fig)
+            fig.savefig(path, dpi=args.dpi)  # matplotlib lays out (and may fail) only here
         except Skip as exc:
             skipped.append((number, str(exc)))
             continue
         except Exception as exc:  # noqa: BLE001 - report it, draw the others, exit 1
             failed.append((number, f"{type(exc).__name__}: {exc}"))
             continue
-        path = args.output_dir / f"{FIGURES[number]}.png"
-        fig.savefig(path, dpi=args.dpi)
         drawn.append((number, path, what))
     for number, path, what in drawn:
         print(f"Fig. {number}: wrote {path} ({what})")
