@@ -11,7 +11,7 @@ from pathlib import Path
 from shrinkwarp import cli
 
 # (adhesion, radius, first_sample, samples): fast rate and an early stop, for pictures only; delta
-# 0.5 (half the steps of the default, and the geometry these sizes were chosen on)
+# 0.5 and gamma 0.1 (fewer steps than the defaults, and the system these sizes were chosen on)
 SIMULATIONS = [(0.08, 5, 0, 3), (0.08, 6, 0, 3), (0.08, 8, 0, 2), (0.08, 8, 2, 2), (1.0, 5, 0, 3), (1.0, 6, 0, 3)]
 PERCOLATION = [(8, 6), (12, 6)]
 
@@ -28,7 +28,7 @@ def make_tiny_campaign(root) -> Path:
         out = root / f"{job_name(adhesion, radius, first)}.h5"
         assert cli.main(["run", "--radius", str(radius), "--samples", str(samples), "--first-sample", str(first),
                          "--adhesion", str(adhesion), "--rate", "2e-4", "--d-max", "0.35", "--disorder", "0.5",
-                         "--snapshot-damages", "0.1,0.2", "--quiet", "--no-plot", "-o", str(out)]) == 0
+                         "--damping", "0.1", "--snapshot-damages", "0.1,0.2", "--quiet", "--no-plot", "-o", str(out)]) == 0
     for radius, samples in PERCOLATION:
         out = root / f"perc_radius{radius}.h5"
         assert cli.main(["percolate", "--radius", str(radius), "--samples", str(samples), "--quiet",

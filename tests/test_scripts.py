@@ -69,6 +69,11 @@ def test_validation_catalogue_damage_ranges_and_shared_references():
     damped = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((0.08,), None, 0.4)
     assert {c.overrides["damping"] for c in damped["rate"]} == {0.4}
     assert sorted(c.overrides["damping"] for c in damped["damping"]) == [0.2, 0.4, 0.8]
+    # the ladder: factors of 2 around the default, each case against its neighbour towards it
+    ladder = {c.name: c for c in catalogue["damping-ladder"]}
+    assert ladder["a0p08_rate1e-05_damp0p05"].reference == "a0p08_rate1e-05_damp0p1"
+    assert ladder["a0p08_rate1e-05_damp3p2"].reference == "a0p08_rate1e-05"
+    assert ladder["a0p08_rate1e-05"].reference is None and len(ladder) == 7
 
 
 def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
