@@ -17,7 +17,7 @@ from .params import Params, ParameterError, load_config
 __all__ = ["main", "DEMO"]
 
 # `shrinkwarp run` with no parameter at all: a small demo that finishes in about a minute on one
-# CPU core. Its shrinking rate is 10x the quasi-static default, which is fine for a picture of the
+# CPU core. Its shrinking rate is 20x the quasi-static default, which is fine for a picture of the
 # crack pattern but not for measurements.
 DEMO = {"radius": 15.0, "samples": 4, "rate": 2e-4}
 
