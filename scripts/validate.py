@@ -83,20 +83,23 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
     out["adhesion"] = [ref(a) for a in adhesions]
     middle = ref(0.08)
     out["dt"] = [middle, Case("a0p08_rate1e-05_cdt0p05", base(0.08, rate=REFERENCE_RATE, c_dt=0.05), middle.name)]
-    out["damping"] = [middle] + [
-        Case(f"a0p08_rate1e-05_damp{_adh(g)}", base(0.08, rate=REFERENCE_RATE, damping=g), middle.name)
-        for g in (gamma / 2, gamma * 2)
-    ]
+
+    def damped_name(g):
+        return middle.name if g == gamma else f"{middle.name}_damp{_adh(g)}"
+
+    def damped(g, reference):
+        """The middle case with gamma = g (the middle case itself at the studies' gamma)."""
+        if g == gamma:
+            return middle
+        return Case(damped_name(g), base(0.08, rate=REFERENCE_RATE, damping=g), reference)
+
+    out["damping"] = [middle] + [damped(g, middle.name) for g in (gamma / 2, gamma * 2)]
     # gamma from 0.05 to 3.2 in factors of 2 (the default among them), each case against its
     # neighbour towards the default: where the curves stop depending on gamma
     ladder = sorted({0.05 * 2**n for n in range(7)} | {gamma})
     centre = ladder.index(gamma)
-    rungs = [middle if g == gamma else
-             Case(f"a0p08_rate1e-05_damp{_adh(g)}", base(0.08, rate=REFERENCE_RATE, damping=g)) for g in ladder]
-    out["damping-ladder"] = [
-        c if n == centre else Case(c.name, c.overrides, rungs[n + 1 if n < centre else n - 1].name)
-        for n, c in enumerate(rungs)
-    ]
+    out["damping-ladder"] = [damped(g, damped_name(ladder[n + 1] if n < centre else ladder[n - 1]))
+                             for n, g in enumerate(ladder)]
     out["protocol"] = [middle]
     for a in adhesions:
         r = ref(a)
