@@ -15,6 +15,11 @@ def pytest_addoption(parser):
 
 
 def pytest_collection_modifyitems(config, items):
+    # tests that take the cuda_device fixture carry the `cuda` marker, so `-m cuda` (or `-k cuda`,
+    # which also matches the `device` fixture's cuda:0 cases) selects every GPU test by itself
+    for item in items:
+        if "cuda_device" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.cuda)
     if config.getoption("--run-validation"):
         return
     skip = pytest.mark.skip(reason="long validation: pass --run-validation")
