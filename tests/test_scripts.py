@@ -50,7 +50,11 @@ def test_compare_stats_same_and_different(tmp_path):
     other = compare_stats(stats["a"], stats["c"])  # other size: M_av differs far beyond the errors
     assert same["m_av"]["within_2"] > 0.8
     assert other["m_av"]["max_z"] > 3 * same["m_av"]["max_z"]
-    assert compare_stats(stats["a"], stats["a"])["d_c"]["difference"] == 0
+    assert not same["paired"] and "paired_z" not in same["d_c"]  # other seeds: a pooled test
+    assert same["m_av"]["p_value"] > 0.01 and other["m_av"]["p_value"] < 0.01
+    itself = compare_stats(stats["a"], stats["a"])
+    assert itself["paired"] and itself["m_av"]["p_value"] == 1.0 and itself["d_c"]["paired_err"] == 0
+    assert itself["d_c"]["difference"] == 0
 
 
 def test_validation_catalogue_damage_ranges_and_shared_references():
@@ -69,11 +73,16 @@ def test_validation_catalogue_damage_ranges_and_shared_references():
     damped = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((0.08,), None, 0.4)
     assert {c.overrides["damping"] for c in damped["rate"]} == {0.4}
     assert sorted(c.overrides["damping"] for c in damped["damping"]) == [0.2, 0.4, 0.8]
-    # the ladder: factors of 2 around the default, each case against its neighbour towards it
-    ladder = {c.name: c for c in catalogue["damping-ladder"]}
+    # the ladder: factors of 2 around the studies' gamma, each case against its neighbour towards it
+    run = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]
+    ladder = {c.name: c for c in run((0.08,), None, 1.6)["damping-ladder"]}
     assert ladder["a0p08_rate1e-05_damp0p05"].reference == "a0p08_rate1e-05_damp0p1"
     assert ladder["a0p08_rate1e-05_damp3p2"].reference == "a0p08_rate1e-05"
     assert ladder["a0p08_rate1e-05"].reference is None and len(ladder) == 7
+    default = {c.name: c for c in catalogue["damping-ladder"]}  # around the package default, 0.1
+    assert default["a0p08_rate1e-05_damp0p05"].reference == "a0p08_rate1e-05"
+    assert default["a0p08_rate1e-05_damp0p4"].reference == "a0p08_rate1e-05_damp0p2"
+    assert "a0p08_rate1e-05_damp0p1" not in default and len(default) == 7
 
 
 def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):

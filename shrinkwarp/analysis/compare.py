@@ -1,31 +1,124 @@
 """Do two ensembles give the same curves within their statistical errors?
 
 The validation studies (time step, rate, damping, loading protocol: issue 6) each compare a run
-against a reference run of the same realisations. On the common damage grid the difference of
-each ensemble curve is divided by the combined standard error; the curves agree when that
-stays of order one (about 95 % of the points within 2), and d_c agrees within its combined
-bootstrap error.
+against a reference run, usually of the same realisations (the same lattices). Two measures:
+
+- Point by point: on the common damage grid the difference of each ensemble curve divided by the
+  combined standard error; ``within_2`` is the fraction of points within 2. The points of a curve
+  are strongly correlated along the damage axis, so this fraction is not a test: two halves of one
+  ensemble of 20 give anywhere from 55 % to 100 % (docs/validation.md).
+- A permutation test of the whole curve (``p_value``): the statistic is the mean over the grid of
+  the squared standardised difference of the means. When both files hold the same realisations
+  the test is paired: each realisation's two curves are swapped at random (a sign flip of its
+  difference), which keeps what a lattice does to both runs out of the noise; otherwise the
+  realisations of both files are pooled and relabelled. ``scipy.stats.permutation_test`` does the
+  resampling; a small p says the ensemble means differ somewhere on the grid.
+
+d_c is compared by its difference over the combined bootstrap error and, for the same
+realisations, over the error of a paired bootstrap (both ensembles resampled with the same picks).
 """
 
 from __future__ import annotations
 
-import numpy as np
+import json
 
+import numpy as np
+from scipy.stats import permutation_test
+
+from .ensemble import peak_position
 from .stats import read_stats
 
-__all__ = ["compare_stats"]
+__all__ = ["compare_stats", "curve_test", "paired_d_c", "same_realisations"]
 
 CURVES = ("m_max", "m_second", "m_av")
+TESTED = ("m_max", "m_av")  # the curves stored per realisation
+REALISATION_KEYS = ("radius", "delta", "seed", "first_sample", "samples")
 
 
-def compare_stats(path_a, path_b) -> dict:
-    """Compare two statistics files; returns per curve the largest and typical |difference| / error."""
+def same_realisations(attrs_a: dict, attrs_b: dict) -> bool:
+    """Whether two statistics files hold the same lattices in the same order (and none left out)."""
+    try:
+        pa, pb = json.loads(attrs_a["params_json"]), json.loads(attrs_b["params_json"])
+    except (KeyError, TypeError, ValueError):
+        return False
+    if any(key not in pa or pa.get(key) != pb.get(key) for key in REALISATION_KEYS):
+        return False
+    return int(attrs_a.get("samples", -1)) == int(attrs_b.get("samples", -2)) == int(pa["samples"])
+
+
+def _paired_statistic(x, y, axis):
+    d = x - y
+    mean = d.mean(axis=axis)
+    scale = np.sqrt((d * d).mean(axis=axis) / d.shape[axis])  # unchanged by the sign flips
+    z2 = np.where(scale > 0, (mean / np.where(scale > 0, scale, 1.0)) ** 2, 0.0)
+    return z2.mean(axis=-1)
+
+
+def _independent_statistic(x, y, axis):
+    var = x.var(axis=axis, ddof=1) / x.shape[axis] + y.var(axis=axis, ddof=1) / y.shape[axis]
+    diff = x.mean(axis=axis) - y.mean(axis=axis)
+    z2 = np.where(var > 0, diff**2 / np.where(var > 0, var, 1.0), 0.0)
+    return z2.mean(axis=-1)
+
+
+def curve_test(a: np.ndarray, b: np.ndarray, *, paired: bool, n_resamples: int = 1999, seed: int = 0) -> dict:
+    """Permutation test that two ensembles of curves, ``(K, G)`` arrays, have the same mean curve.
+
+    Grid points where every curve of both ensembles has the same value carry no information and
+    are left out. ``paired``: row k of ``a`` and of ``b`` come from the same realisation. Returns
+    the p-value, the statistic (about 1 for equal means) and the number of points used.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim != 2 or b.ndim != 2:
+        raise ValueError("curve_test needs (realisations, grid points) arrays")
+    n = min(a.shape[1], b.shape[1])
+    a, b = a[:, :n], b[:, :n]
+    if paired and a.shape[0] != b.shape[0]:
+        raise ValueError(f"a paired test needs the same realisations, got {a.shape[0]} and {b.shape[0]}")
+    if min(a.shape[0], b.shape[0]) < 2:
+        raise ValueError("curve_test needs at least 2 realisations on each side")
+    both = np.vstack([a, b])
+    informative = both.max(axis=0) > both.min(axis=0)
+    if paired:
+        informative &= np.any(a != b, axis=0)
+    if not informative.any():
+        return {"p_value": 1.0, "statistic": 0.0, "points": 0, "paired": paired}
+    a, b = a[:, informative], b[:, informative]
+    result = permutation_test((a, b), _paired_statistic if paired else _independent_statistic,
+                              permutation_type="samples" if paired else "independent", vectorized=True,
+                              n_resamples=n_resamples, alternative="greater", axis=0,
+                              random_state=np.random.default_rng(seed))
+    return {"p_value": float(result.pvalue), "statistic": float(result.statistic),
+            "points": int(informative.sum()), "paired": paired}
+
+
+def paired_d_c(grid, m_av_a, m_av_b, *, n_boot: int = 1000, seed: int = 0) -> dict:
+    """d_c(b) - d_c(a) with a bootstrap that resamples the realisations of both runs together."""
+    m_av_a, m_av_b = np.asarray(m_av_a, dtype=float), np.asarray(m_av_b, dtype=float)
+    n = min(len(grid), m_av_a.shape[1], m_av_b.shape[1])
+    grid, m_av_a, m_av_b = np.asarray(grid)[:n], m_av_a[:, :n], m_av_b[:, :n]
+    k = m_av_a.shape[0]
+    if m_av_b.shape[0] != k or k < 2:
+        raise ValueError("paired_d_c needs the same realisations (at least 2) in both runs")
+    diff = peak_position(grid, m_av_b.mean(axis=0)) - peak_position(grid, m_av_a.mean(axis=0))
+    rng = np.random.default_rng(seed)
+    boot = np.empty(n_boot)
+    for i in range(n_boot):
+        pick = rng.integers(0, k, k)
+        boot[i] = peak_position(grid, m_av_b[pick].mean(axis=0)) - peak_position(grid, m_av_a[pick].mean(axis=0))
+    err = float(boot.std(ddof=1))
+    return {"difference": float(diff), "err": err, "z": float(abs(diff) / err) if err > 0 else float("nan")}
+
+
+def compare_stats(path_a, path_b, *, n_resamples: int = 1999) -> dict:
+    """Compare two statistics files: per curve the point-by-point z and a permutation p-value; d_c."""
     a, b = read_stats(path_a), read_stats(path_b)
     da, db = a["curves"]["damage"], b["curves"]["damage"]
     n = min(len(da), len(db))
     if not np.allclose(da[:n], db[:n]):
         raise ValueError("the two statistics files use different damage grids (analyze both with the same --step)")
-    out = {"points": n}
+    paired = same_realisations(a["attrs"], b["attrs"])
+    out = {"points": n, "paired": paired}
     for name in CURVES:
         ya, yb = a["curves"][name][:n], b["curves"][name][:n]
         err = np.hypot(a["curves"][name + "_err"][:n], b["curves"][name + "_err"][:n])
@@ -34,8 +127,17 @@ def compare_stats(path_a, path_b) -> dict:
         out[name] = {"max_z": float(z.max()) if z.size else float("nan"),
                      "median_z": float(np.median(z)) if z.size else float("nan"),
                      "within_2": float(np.mean(z <= 2)) if z.size else float("nan")}
+        if name in TESTED:
+            test = curve_test(a["per_realisation"][name][:, :n], b["per_realisation"][name][:, :n],
+                              paired=paired, n_resamples=n_resamples)
+            out[name]["p_value"] = test["p_value"]
+            out[name]["statistic"] = test["statistic"]
     ca, cb = a["critical"], b["critical"]
     sigma = float(np.hypot(ca["d_c_err"], cb["d_c_err"]))
     out["d_c"] = {"a": float(ca["d_c"]), "b": float(cb["d_c"]), "difference": float(cb["d_c"] - ca["d_c"]),
                   "z": float(abs(cb["d_c"] - ca["d_c"]) / sigma) if sigma > 0 else float("nan")}
+    if paired:
+        p = paired_d_c(da[:n], a["per_realisation"]["m_av"], b["per_realisation"]["m_av"])
+        out["d_c"]["paired_err"] = p["err"]
+        out["d_c"]["paired_z"] = p["z"]
     return out
