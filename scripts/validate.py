@@ -77,7 +77,7 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
     out["rate"] = []
     for a in adhesions:
         out["rate"].append(ref(a))
-        for s in (2e-5, 4e-5, 8e-5):
+        for s in (5e-6, 2e-5, 4e-5, 8e-5):
             out["rate"].append(Case(f"a{_adh(a)}_rate{s:.0e}", base(a, rate=s), ref(a).name))
     # d_c against adhesion (item 5), and at 0.08 and R = 120 the calibration point (item 4)
     out["adhesion"] = [ref(a) for a in adhesions]
@@ -111,6 +111,8 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
         out["protocol"].append(
             Case(f"a{_adh(a)}_rate1e-04_hold1000_preload0p9",
                  base(a, rate=1e-4, hold_steps=1000, preload=0.9), r.name))
+        # the preload alone, at the reference rate: the elastic phase is skipped, nothing else changes
+        out["protocol"].append(Case(f"a{_adh(a)}_rate1e-05_preload0p9", base(a, rate=REFERENCE_RATE, preload=0.9), r.name))
     # how d_c depends on the breaking thresholds and the disorder (issue 6 item 4), each varied
     # alone around the defaults, at D_s/<D_b> = 0.08 with the fast protocol (rate 1e-4, hold 1000)
     fast = dict(rate=1e-4, hold_steps=1000)
@@ -192,23 +194,31 @@ def _critical(stats: Path) -> dict:
 
 
 def report(out: Path) -> str:
-    """A markdown table: each case against its reference."""
+    """A markdown table: each case against its reference (``shrinkwarp.analysis.compare``).
+
+    p: permutation test of the whole curve, paired when both cases ran the same realisations;
+    the d_c z is over the paired bootstrap error there, over the combined errors otherwise.
+    """
     from shrinkwarp.analysis.compare import compare_stats
 
     rows = _read_summary(out)
-    lines = ["| case | reference | device | steps to stop (mean) | speed-up | d_c | d_c z | <M_av> z<=2 (median z) | <M_max> z<=2 (median z) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [("| case | reference | device | steps to stop (mean) | speed-up | d_c | d_c z | <M_av> p | <M_max> p "
+              "| <M_av> z<=2 (median z) | <M_max> z<=2 (median z) |"),
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, row in rows.items():
         d_c = f"{row['d_c']:.4f} +- {row['d_c_err']:.4f}"
         ref = rows.get(row["reference"]) if row["reference"] else None
         if ref is None:
-            lines.append(f"| {name} | | {row['device_name']} | {row['steps_mean']:,.0f} | | {d_c} | | | |")
+            lines.append(f"| {name} | | {row['device_name']} | {row['steps_mean']:,.0f} | | {d_c} | | | | | |")
             continue
         cmp = compare_stats(out / f"{ref['case']}_stats.h5", out / f"{name}_stats.h5")
         speed = ref["steps_mean"] / row["steps_mean"]
+        z = cmp["d_c"].get("paired_z", cmp["d_c"]["z"])
+        p = [(f"{cmp[c]['p_value']:.3g}" if cmp[c]["p_value"] > 1e-3 else "< 0.001") + ("" if cmp["paired"] else " (pooled)")
+             for c in ("m_av", "m_max")]
         cells = [f"{100 * cmp[c]['within_2']:.0f} % ({cmp[c]['median_z']:.2f})" for c in ("m_av", "m_max")]
         lines.append(f"| {name} | {ref['case']} | {row['device_name']} | {row['steps_mean']:,.0f} | {speed:.2f} | "
-                     f"{d_c} | {cmp['d_c']['z']:.2f} | {cells[0]} | {cells[1]} |")
+                     f"{d_c} | {z:.2f} | {p[0]} | {p[1]} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 
 

@@ -50,8 +50,9 @@ class Params:
             fraction (0 < f < 1) of its first-break strain (MODEL.md 5; to be validated).
         dt: Time step; ``None`` chooses dt = c_dt / omega_max per realisation.
         c_dt: Safety factor of the automatic time step (Gear-6 is unstable beyond omega dt ~ 0.49).
-        damping: gamma in f = -gamma m v, tau = -gamma J omega. The default 1.6 lies on the plateau
-            where halving or doubling it leaves the curves unchanged (docs/validation.md).
+        damping: gamma in f = -gamma m v, tau = -gamma J omega. The default 0.1 damps for stability
+            and keeps crack growth inertial, as in the paper; at R = 60 heavier damping (1.6) makes
+            the results depend on the loading rate (docs/validation.md).
         contact_modulus: E_c of the overlap repulsion E_c A_ov / l0.
         d_max: A realisation stops when its damage reaches this value.
         eps_max: ... or when its shrinkage strain reaches this value.
@@ -78,7 +79,7 @@ class Params:
     preload: float = 0.0
     dt: float | None = None
     c_dt: float = 0.1
-    damping: float = 1.6
+    damping: float = 0.1
     contact_modulus: float = 1.0
     d_max: float = 0.4
     eps_max: float = 0.3
