@@ -214,7 +214,7 @@ def report(out: Path) -> str:
         cmp = compare_stats(out / f"{ref['case']}_stats.h5", out / f"{name}_stats.h5")
         speed = ref["steps_mean"] / row["steps_mean"]
         z = cmp["d_c"].get("paired_z", cmp["d_c"]["z"])
-        p = [(f"{cmp[c]['p_value']:.3g}" if cmp[c]["p_value"] > 1e-3 else "< 0.001") + ("" if cmp["paired"] else " (pooled)")
+        p = [(f"{cmp[c]['p_value']:.3g}" if cmp[c]["p_value"] >= 1e-3 else "< 0.001") + ("" if cmp["paired"] else " (pooled)")
              for c in ("m_av", "m_max")]
         cells = [f"{100 * cmp[c]['within_2']:.0f} % ({cmp[c]['median_z']:.2f})" for c in ("m_av", "m_max")]
         lines.append(f"| {name} | {ref['case']} | {row['device_name']} | {row['steps_mean']:,.0f} | {speed:.2f} | "

@@ -59,6 +59,21 @@ def test_curve_test_edge_cases():
         curve_test(a[:1], a[:1], paired=False)
     # grids of different length: the common part is compared
     assert curve_test(a, a[:, :7], paired=True)["points"] == 0
+    with pytest.raises(ValueError, match="non-finite"):
+        curve_test(np.where(a > 0.5, np.nan, a), a, paired=True)
+
+
+def test_curve_test_matches_an_exact_enumeration():
+    """K = 6 paired: all 64 sign flips enumerated by hand give the p that scipy returns."""
+    rng = np.random.default_rng(11)
+    a, b = _ensembles(rng, k=6, g=12, shift=0.5)
+    d = a - b
+    scale = np.sqrt((d * d).mean(axis=0) / 6)
+    flips = np.array([[1 - 2 * ((m >> i) & 1) for i in range(6)] for m in range(64)])[:, :, None]
+    stats = (((flips * d).mean(axis=1) / scale) ** 2).mean(axis=1)
+    observed = ((d.mean(axis=0) / scale) ** 2).mean()
+    exact = np.mean(stats >= observed * (1 - 1e-12))
+    assert curve_test(a, b, paired=True)["p_value"] == pytest.approx(exact, abs=1e-12)
 
 
 def test_paired_d_c_measures_a_peak_shift():
@@ -67,11 +82,14 @@ def test_paired_d_c_measures_a_peak_shift():
     centre = 0.2 + 0.03 * rng.normal(size=(20, 1))  # each lattice's own d_c
     a = np.exp(-((grid - centre) / 0.05) ** 2)
     b = np.exp(-((grid - centre - 0.01) / 0.05) ** 2)
-    out = paired_d_c(grid, a, b, n_boot=200)
+    out = paired_d_c(grid, a, grid, b, n_boot=200)
     assert out["difference"] == pytest.approx(0.01, abs=0.002)
     assert out["err"] < 0.003 and out["z"] > 3
     with pytest.raises(ValueError, match="same realisations"):
-        paired_d_c(grid, a, b[:10])
+        paired_d_c(grid, a, grid, b[:10])
+    # each peak on its own grid: a file whose grid ends earlier keeps its own d_c
+    short = paired_d_c(grid, a, grid[:150], b[:, :150], n_boot=20)
+    assert short["difference"] == pytest.approx(out["difference"], abs=1e-12)
 
 
 def test_same_realisations_reads_the_run_parameters():
@@ -81,3 +99,6 @@ def test_same_realisations_reads_the_run_parameters():
     assert not same_realisations(a, {"params_json": json.dumps({**params, "seed": 1}), "samples": 8})
     assert not same_realisations(a, {"params_json": json.dumps(params), "samples": 7})  # one left out
     assert not same_realisations(a, {"samples": 8})
+    pooled = {"params_json": json.dumps(params), "samples": 8, "sources_json": json.dumps(["job0.h5", "job1.h5"])}
+    assert not same_realisations(a, pooled)  # rows of pooled jobs cannot be matched
+    assert same_realisations({**a, "sources_json": json.dumps(["run.h5"])}, a)

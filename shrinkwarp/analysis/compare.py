@@ -36,9 +36,15 @@ REALISATION_KEYS = ("radius", "delta", "seed", "first_sample", "samples")
 
 
 def same_realisations(attrs_a: dict, attrs_b: dict) -> bool:
-    """Whether two statistics files hold the same lattices in the same order (and none left out)."""
+    """Whether two statistics files hold the same lattices in the same order (and none left out).
+
+    Only files analysed from one run file qualify: a file pooled from several jobs records the
+    number of realisations it kept, not which, so its rows cannot be matched.
+    """
     try:
         pa, pb = json.loads(attrs_a["params_json"]), json.loads(attrs_b["params_json"])
+        if any(len(json.loads(attrs.get("sources_json", "[null]"))) != 1 for attrs in (attrs_a, attrs_b)):
+            return False
     except (KeyError, TypeError, ValueError):
         return False
     if any(key not in pa or pa.get(key) != pb.get(key) for key in REALISATION_KEYS):
@@ -55,7 +61,9 @@ def _paired_statistic(x, y, axis):
 
 
 def _independent_statistic(x, y, axis):
-    var = x.var(axis=axis, ddof=1) / x.shape[axis] + y.var(axis=axis, ddof=1) / y.shape[axis]
+    # the variance of the pooled sample: the same for every relabelling, like the paired scale
+    na, nb = x.shape[axis], y.shape[axis]
+    var = np.concatenate([x, y], axis=axis).var(axis=axis, ddof=1) * (1.0 / na + 1.0 / nb)
     diff = x.mean(axis=axis) - y.mean(axis=axis)
     z2 = np.where(var > 0, diff**2 / np.where(var > 0, var, 1.0), 0.0)
     return z2.mean(axis=-1)
@@ -64,9 +72,11 @@ def _independent_statistic(x, y, axis):
 def curve_test(a: np.ndarray, b: np.ndarray, *, paired: bool, n_resamples: int = 1999, seed: int = 0) -> dict:
     """Permutation test that two ensembles of curves, ``(K, G)`` arrays, have the same mean curve.
 
-    Grid points where every curve of both ensembles has the same value carry no information and
-    are left out. ``paired``: row k of ``a`` and of ``b`` come from the same realisation. Returns
-    the p-value, the statistic (about 1 for equal means) and the number of points used.
+    Grid points where every curve of both ensembles has the same value (and, paired, where every
+    realisation's two curves agree) carry no information and are left out. ``paired``: row k of
+    ``a`` and of ``b`` come from the same realisation. Returns the p-value, the statistic (of order
+    1 for equal means) and the number of points used. With few realisations the smallest p the
+    test can give is large (paired: 2 / 2^K, e.g. 0.03 for K = 6).
     """
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.ndim != 2 or b.ndim != 2:
@@ -77,6 +87,8 @@ def curve_test(a: np.ndarray, b: np.ndarray, *, paired: bool, n_resamples: int =
         raise ValueError(f"a paired test needs the same realisations, got {a.shape[0]} and {b.shape[0]}")
     if min(a.shape[0], b.shape[0]) < 2:
         raise ValueError("curve_test needs at least 2 realisations on each side")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ValueError("curve_test got non-finite curve values")
     both = np.vstack([a, b])
     informative = both.max(axis=0) > both.min(axis=0)
     if paired:
@@ -86,26 +98,29 @@ def curve_test(a: np.ndarray, b: np.ndarray, *, paired: bool, n_resamples: int =
     a, b = a[:, informative], b[:, informative]
     result = permutation_test((a, b), _paired_statistic if paired else _independent_statistic,
                               permutation_type="samples" if paired else "independent", vectorized=True,
-                              n_resamples=n_resamples, alternative="greater", axis=0,
+                              n_resamples=n_resamples, alternative="greater", axis=0, batch=200,
                               random_state=np.random.default_rng(seed))
     return {"p_value": float(result.pvalue), "statistic": float(result.statistic),
             "points": int(informative.sum()), "paired": paired}
 
 
-def paired_d_c(grid, m_av_a, m_av_b, *, n_boot: int = 1000, seed: int = 0) -> dict:
-    """d_c(b) - d_c(a) with a bootstrap that resamples the realisations of both runs together."""
+def paired_d_c(grid_a, m_av_a, grid_b, m_av_b, *, n_boot: int = 1000, seed: int = 0) -> dict:
+    """d_c(b) - d_c(a) with a bootstrap that resamples the realisations of both runs together.
+
+    Each run's peak is taken on its own grid (the grids may end at different damages), so the
+    difference is that of the two files' d_c.
+    """
     m_av_a, m_av_b = np.asarray(m_av_a, dtype=float), np.asarray(m_av_b, dtype=float)
-    n = min(len(grid), m_av_a.shape[1], m_av_b.shape[1])
-    grid, m_av_a, m_av_b = np.asarray(grid)[:n], m_av_a[:, :n], m_av_b[:, :n]
+    grid_a, grid_b = np.asarray(grid_a)[: m_av_a.shape[1]], np.asarray(grid_b)[: m_av_b.shape[1]]
     k = m_av_a.shape[0]
     if m_av_b.shape[0] != k or k < 2:
         raise ValueError("paired_d_c needs the same realisations (at least 2) in both runs")
-    diff = peak_position(grid, m_av_b.mean(axis=0)) - peak_position(grid, m_av_a.mean(axis=0))
+    diff = peak_position(grid_b, m_av_b.mean(axis=0)) - peak_position(grid_a, m_av_a.mean(axis=0))
     rng = np.random.default_rng(seed)
     boot = np.empty(n_boot)
     for i in range(n_boot):
         pick = rng.integers(0, k, k)
-        boot[i] = peak_position(grid, m_av_b[pick].mean(axis=0)) - peak_position(grid, m_av_a[pick].mean(axis=0))
+        boot[i] = peak_position(grid_b, m_av_b[pick].mean(axis=0)) - peak_position(grid_a, m_av_a[pick].mean(axis=0))
     err = float(boot.std(ddof=1))
     return {"difference": float(diff), "err": err, "z": float(abs(diff) / err) if err > 0 else float("nan")}
 
@@ -137,7 +152,7 @@ def compare_stats(path_a, path_b, *, n_resamples: int = 1999) -> dict:
     out["d_c"] = {"a": float(ca["d_c"]), "b": float(cb["d_c"]), "difference": float(cb["d_c"] - ca["d_c"]),
                   "z": float(abs(cb["d_c"] - ca["d_c"]) / sigma) if sigma > 0 else float("nan")}
     if paired:
-        p = paired_d_c(da[:n], a["per_realisation"]["m_av"], b["per_realisation"]["m_av"])
+        p = paired_d_c(da, a["per_realisation"]["m_av"], db, b["per_realisation"]["m_av"])
         out["d_c"]["paired_err"] = p["err"]
         out["d_c"]["paired_z"] = p["z"]
     return out
