@@ -165,7 +165,8 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
                            resume=(work / f"{case.name}.h5.ckpt").is_file())
     with open_run(raw) as f:
         group = f["realisations"]
-        steps = np.array([group[k].attrs["final_step"] for k in group])
+        # steps integrated: a preloaded realisation starts at the preload's loading step
+        steps = np.array([group[k].attrs["final_step"] - group[k].attrs.get("start_step", 0) for k in group])
         device_name = str(f.attrs["device_name"])
     stats = out / f"{case.name}_stats.h5"
     write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats)

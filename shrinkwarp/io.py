@@ -7,6 +7,7 @@ Layout (format ``shrinkwarp.run``, version 1)::
                            wall_time, params_json and every parameter as its own attribute
     /realisations/NNNNN/   attrs: index, lattice_seed, num_cells, num_beams, total_mass,
                            mean_beam_stiffness, substrate_stiffness, omega_max, dt, final_step,
+                           start_step (0, or the loading step a static preload started from),
                            final_strain, final_damage, stop_reason
         lattice/           cell_generator, cell_centroid, cell_area, cell_inertia,
                            cell_vertex_start, vertex_position, beam_cells, beam_rest_length,

@@ -47,7 +47,8 @@ class Params:
             the shrinkage is held while a beam broke within the last n steps, so avalanches run
             at fixed l (MODEL.md 5; to be validated against slow constant-rate loading).
         preload: 0, or start each realisation from the static elastic equilibrium at this
-            fraction (0 < f < 1) of its first-break strain (MODEL.md 5; to be validated).
+            fraction (0 < f < 1) of its first-break strain (MODEL.md 5; 0.9 validated at R = 15,
+            docs/validation.md; not yet at R = 60, so off by default).
         dt: Time step; ``None`` chooses dt = c_dt / omega_max per realisation.
         c_dt: Safety factor of the automatic time step (Gear-6 is unstable beyond omega dt ~ 0.49).
         damping: gamma in f = -gamma m v, tau = -gamma J omega. The default 0.1 damps for stability

@@ -83,6 +83,7 @@ def collect_results(model, solver) -> list[RealisationResult]:
     snap_u = s.snapshot_u.numpy().astype(np.float64)
     snap_phi = s.snapshot_phi.numpy().astype(np.float64)
     counters = solver.counters()
+    start_step = s.sample_start_step.numpy()
     params = model.params
     results = []
     for k, info in enumerate(model.samples):
@@ -105,6 +106,7 @@ def collect_results(model, solver) -> list[RealisationResult]:
             "omega_max": info.omega_max,
             "dt": info.dt,
             "final_step": int(counters["step"][k]),
+            "start_step": int(start_step[k]),  # 0, or where a static preload started it
             "final_strain": params.rate * info.dt * int(counters["load_step"][k]),
             "final_damage": broken / info.num_beams,
             "stop_reason": "diverged" if diverged >= 0 else (
@@ -206,6 +208,7 @@ def apply_preload(solver):
     steps = pre["load_step"].astype(np.int32)
     solver.state.sample_load_step.assign(steps)
     solver.state.sample_step.assign(steps)  # as if loaded at the constant rate from t = 0
+    solver.state.sample_start_step.assign(steps)  # ... but never integrated: not counted as work
     return pre
 
 

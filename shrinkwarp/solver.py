@@ -235,9 +235,14 @@ class Solver:
         return {name: a.numpy() for name, a in vars(self.state).items() if isinstance(a, wp.array)}
 
     def load_state(self, arrays: dict):
-        """Restore the State from ``state_arrays()`` output (shapes and names must match)."""
+        """Restore the State from ``state_arrays()`` output (shapes and names must match).
+
+        A checkpoint written before ``sample_start_step`` existed leaves it at 0."""
         for name, a in vars(self.state).items():
             if isinstance(a, wp.array):
+                if name == "sample_start_step" and name not in arrays:
+                    a.zero_()
+                    continue
                 if name not in arrays or tuple(arrays[name].shape[: a.ndim]) != tuple(a.shape):
                     raise ValueError(f"checkpoint array {name} is missing or has the wrong shape")
                 a.assign(arrays[name])

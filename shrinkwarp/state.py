@@ -20,6 +20,8 @@ class State:
         beam_break_strain: (N_B,) shrinkage strain eps_s when it broke.
         beam_break_mode: (N_B,) int8, 1 if the stretch term dominated, 2 if bending did, 0 intact.
         sample_step: (K,) int32 steps taken; time = step * dt.
+        sample_start_step: (K,) int32 step the realisation started from: 0, or the loading step of
+            a static preload (counted in ``sample_step`` as if loaded from t = 0, never integrated).
         sample_load_step: (K,) int32 loading steps taken; eps_s = rate * dt * load_step.
         sample_broken: (K,) int32 broken beams.
         sample_active: (K,) int32, 1 while the realisation runs, 0 once it reached d_max or eps_max
@@ -42,6 +44,7 @@ class State:
         self.beam_break_mode = wp.zeros(nb, dtype=wp.int8, device=device)
         self.sample_step = wp.zeros(k, dtype=wp.int32, device=device)
         self.sample_load_step = wp.zeros(k, dtype=wp.int32, device=device)
+        self.sample_start_step = wp.zeros(k, dtype=wp.int32, device=device)
         self.sample_broken = wp.zeros(k, dtype=wp.int32, device=device)
         self.sample_active = wp.ones(k, dtype=wp.int32, device=device)
         self.sample_diverged = wp.full(k, -1, dtype=wp.int32, device=device)

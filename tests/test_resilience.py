@@ -103,3 +103,38 @@ def test_resume_accepts_another_device_or_chunk_length(tmp_path):
     save_checkpoint(path, PARAMS.replace(device="cpu", chunk_steps=50), make_solver(6.0, samples=2), wall_time=1.5)
     arrays, wall = load_checkpoint(path, PARAMS.replace(device="cuda:1", chunk_steps=100))
     assert wall == 1.5 and "gear_u" in arrays
+
+
+def test_preloaded_start_is_recorded_and_survives_a_checkpoint(tmp_path):
+    """The steps a static preload skips are counted in final_step but recorded as start_step, so
+    that the integrated steps (final_step - start_step) are known; a checkpoint keeps them, and a
+    checkpoint of an older version without them loads with start 0."""
+    from shrinkwarp.run import apply_preload, load_checkpoint, save_checkpoint
+
+    params = PARAMS.replace(preload=0.9)
+    out = tmp_path / "pre.h5"
+    run_ensemble(params, out, progress=False)
+    from shrinkwarp.model import build_model
+    from shrinkwarp.run import build_lattices
+    from shrinkwarp.solver import Solver
+
+    def solver_of(p):
+        lattices, seeds, omega = build_lattices(p)
+        return Solver(build_model(lattices, p, lattice_seeds=seeds, omega_max=omega))
+
+    solver = solver_of(params)
+    start = apply_preload(solver)["load_step"]
+    assert (start > 0).all()
+    with h5py.File(out) as f:
+        groups = sorted(f["realisations"].values(), key=lambda g: g.attrs["index"])
+        np.testing.assert_array_equal([g.attrs["start_step"] for g in groups], start)
+        assert all(g.attrs["final_step"] > g.attrs["start_step"] for g in groups)
+    path = tmp_path / "pre.ckpt"
+    save_checkpoint(path, params, solver, wall_time=0.0)
+    arrays, _ = load_checkpoint(path, params)
+    fresh = solver_of(params)
+    fresh.load_state(arrays)
+    np.testing.assert_array_equal(fresh.state.sample_start_step.numpy(), start)
+    del arrays["sample_start_step"]  # as written before the field existed
+    fresh.load_state(arrays)
+    assert not fresh.state.sample_start_step.numpy().any()
