@@ -89,10 +89,11 @@ def curve_test(a: np.ndarray, b: np.ndarray, *, paired: bool, n_resamples: int =
         raise ValueError("curve_test needs at least 2 realisations on each side")
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise ValueError("curve_test got non-finite curve values")
-    both = np.vstack([a, b])
-    informative = both.max(axis=0) > both.min(axis=0)
     if paired:
-        informative &= np.any(a != b, axis=0)
+        informative = np.any(a != b, axis=0)
+    else:
+        both = np.vstack([a, b])
+        informative = both.max(axis=0) > both.min(axis=0)
     if not informative.any():
         return {"p_value": 1.0, "statistic": 0.0, "points": 0, "paired": paired}
     a, b = a[:, informative], b[:, informative]
@@ -143,7 +144,7 @@ def compare_stats(path_a, path_b, *, n_resamples: int = 1999) -> dict:
                      "median_z": float(np.median(z)) if z.size else float("nan"),
                      "within_2": float(np.mean(z <= 2)) if z.size else float("nan")}
         if name in TESTED:
-            test = curve_test(a["per_realisation"][name][:, :n], b["per_realisation"][name][:, :n],
+            test = curve_test(a["per_realisation"][name], b["per_realisation"][name],  # on the common grid
                               paired=paired, n_resamples=n_resamples)
             out[name]["p_value"] = test["p_value"]
             out[name]["statistic"] = test["statistic"]
