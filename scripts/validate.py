@@ -123,6 +123,11 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
                                   ("delta", "delta", (0.3, 0.7, 1.0)))
         for value in values
     ]
+    # the contact of broken beams' faces switched off (the quasi-static solver has none)
+    out["contact"] = [middle, Case("a0p08_rate1e-05_contact0", base(0.08, rate=REFERENCE_RATE, contact_modulus=0.0),
+                                   middle.name)]
+    # the limit of vanishing rate (shrinkwarp.quasistatic, CPU), against constant rate 1e-5
+    out["quasistatic"] = [Case(f"a{_adh(a)}_quasistatic", base(a, quasistatic=True), ref(a).name) for a in adhesions]
     return out
 
 
@@ -137,8 +142,9 @@ def _read_summary(out: Path) -> dict[str, dict]:
 def case_params(case: Case, args):
     from shrinkwarp.params import Params
 
+    overrides = {k: v for k, v in case.overrides.items() if k != "quasistatic"}
     return Params(**dict(radius=args.radius, samples=args.samples, seed=args.seed, device=args.device,
-                         snapshot_damages=()), **case.overrides)
+                         snapshot_damages=()), **overrides)
 
 
 def stale_reason(case: Case, args, summary: dict) -> str | None:
@@ -161,6 +167,8 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
 
     params = case_params(case, args)
     raw = work / f"{case.name}.h5"
+    if case.overrides.get("quasistatic"):
+        return _run_quasistatic_case(case, params, args, out, raw)
     summary = run_ensemble(params, raw, progress=not args.quiet, checkpoint_every=args.checkpoint_every,
                            resume=(work / f"{case.name}.h5.ckpt").is_file())
     with open_run(raw) as f:
@@ -179,6 +187,39 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
         "final_strain_mean": float(summary.final_strain.mean()),
         "solve_time": summary.solve_time, "cell_steps_per_second": summary.cell_steps_per_second,
         **crit,
+    }
+    with open(out / "summary.jsonl", "a") as f:
+        f.write(json.dumps(row) + "\n")
+    if not args.keep_raw:
+        raw.unlink()
+    return row
+
+
+def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dict:
+    """A case of the event-driven quasi-static solver: its "steps" are its events (one break each)."""
+    import numpy as np
+
+    from shrinkwarp.analysis.stats import analyze_run, write_stats
+    from shrinkwarp.io import open_run
+    from shrinkwarp.quasistatic import run_quasistatic
+
+    start = time.perf_counter()
+    run_quasistatic(params, raw, workers=args.workers, progress=not args.quiet)
+    wall = time.perf_counter() - start
+    with open_run(raw) as f:
+        group = f["realisations"]
+        events = np.array([group[k].attrs["final_step"] for k in group])
+        strain = np.array([group[k].attrs["final_strain"] for k in group])
+        damage = np.array([group[k].attrs["final_damage"] for k in group])
+    stats = out / f"{case.name}_stats.h5"
+    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats)
+    row = {
+        "case": case.name, "reference": case.reference, "overrides": case.overrides,
+        "params": params.to_dict(), "device_name": "quasi-static (CPU)",
+        "steps_mean": float(events.mean()), "steps_max": int(events.max()), "steps_are": "events",
+        "final_damage_mean": float(damage.mean()), "final_strain_mean": float(strain.mean()),
+        "solve_time": wall, "cell_steps_per_second": float("nan"),
+        **_critical(stats),
     }
     with open(out / "summary.jsonl", "a") as f:
         f.write(json.dumps(row) + "\n")
@@ -213,12 +254,13 @@ def report(out: Path) -> str:
             lines.append(f"| {name} | | {row['device_name']} | {row['steps_mean']:,.0f} | | {d_c} | | | | | |")
             continue
         cmp = compare_stats(out / f"{ref['case']}_stats.h5", out / f"{name}_stats.h5")
-        speed = ref["steps_mean"] / row["steps_mean"]
+        # a quasi-static case counts events, not steps: no speed-up
+        speed = "" if row.get("steps_are") == "events" else f"{ref['steps_mean'] / row['steps_mean']:.2f}"
         z = cmp["d_c"].get("paired_z", cmp["d_c"]["z"])
         p = [(f"{cmp[c]['p_value']:.3g}" if cmp[c]["p_value"] >= 1e-3 else "< 0.001") + ("" if cmp["paired"] else " (pooled)")
              for c in ("m_av", "m_max")]
         cells = [f"{100 * cmp[c]['within_2']:.0f} % ({cmp[c]['median_z']:.2f})" for c in ("m_av", "m_max")]
-        lines.append(f"| {name} | {ref['case']} | {row['device_name']} | {row['steps_mean']:,.0f} | {speed:.2f} | "
+        lines.append(f"| {name} | {ref['case']} | {row['device_name']} | {row['steps_mean']:,.0f} | {speed} | "
                      f"{d_c} | {z:.2f} | {p[0]} | {p[1]} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 
@@ -242,6 +284,8 @@ def main(argv=None) -> int:
     parser.add_argument("--bootstrap", type=int, default=200)
     parser.add_argument("--checkpoint-every", type=int, default=20)
     parser.add_argument("--keep-raw", action="store_true")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes of a quasi-static case (default: all cores)")
     parser.add_argument("--quiet", action="store_true")
     parser.add_argument("--report", action="store_true", help="write OUT/report.md and print it")
     parser.add_argument("--cases", default=None,
@@ -277,7 +321,8 @@ def main(argv=None) -> int:
             print(f"budget of {args.budget:.0f} s spent: {case.name} and later cases not started", file=sys.stderr)
             break
         row = run_case(case, args, args.out, args.work)
-        print(f"{case.name}: d_c = {row['d_c']:.4f} +- {row['d_c_err']:.4f}, {row['steps_mean']:,.0f} steps, "
+        print(f"{case.name}: d_c = {row['d_c']:.4f} +- {row['d_c_err']:.4f}, "
+              f"{row['steps_mean']:,.0f} {row.get('steps_are', 'steps')}, "
               f"{row['solve_time']:.1f} s, {row['cell_steps_per_second']:.3g} cell-steps/s", flush=True)
     if args.report:
         text = report(args.out)

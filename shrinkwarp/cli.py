@@ -1,4 +1,4 @@
-"""Command line: ``shrinkwarp run``, ``percolate``, ``analyze``, ``collapse``, ``sweep``, ``crack-field``.
+"""Command line: ``shrinkwarp run``, ``percolate``, ``quasistatic``, ``analyze``, ``collapse``, ``sweep``, ``crack-field``.
 
 Bad input exits with status 2 and one line naming the parameter and its accepted range.
 """
@@ -100,6 +100,23 @@ def build_parser() -> argparse.ArgumentParser:
     perc.add_argument("--d-max", dest="d_max", metavar="D_MAX", default="0.9", help="break beams up to this damage (default 0.9)")
     perc.add_argument("-o", "--output", type=Path, default=Path("shrinkwarp_percolation.h5"), help="output HDF5 file")
     perc.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    qs = sub.add_parser(
+        "quasistatic",
+        help="the quasi-static limit on the same lattices (event-driven, CPU), same file layout",
+        description="Event-driven quasi-static fracture (shrinkwarp.quasistatic): the linear elastic equilibrium "
+        "is solved after every break; a beam that meets the breaking rule at the current shrinkage breaks (the "
+        "most loaded first), otherwise the shrinkage rises to the next break. No inertia, damping or time: the "
+        "limit of vanishing loading rate, as a reference for the dynamic runs. Writes a run file (mode "
+        "'quasistatic') that every analysis reads unchanged.",
+    )
+    for flag in ("--radius", "--samples", "--seed", "--first-sample", "--disorder", "--adhesion", "--eps-th",
+                 "--theta-th", "--d-max", "--eps-max"):
+        name, _, text = FLAGS[flag]
+        qs.add_argument(flag, dest=name, metavar=name.upper(), default=None, help=text)
+    qs.add_argument("--workers", default=None, help="processes sharing the realisations (default: all cores)")
+    qs.add_argument("-o", "--output", type=Path, default=Path("shrinkwarp_quasistatic.h5"), help="output HDF5 file")
+    qs.add_argument("--quiet", action="store_true", help="no progress bar")
 
     ana = sub.add_parser(
         "analyze",
@@ -252,6 +269,20 @@ def _cmd_percolate(args) -> int:
     _check_output(args.output)
     path = run_percolation(params, args.output, progress=not args.quiet)
     print(f"wrote {path}: {params.samples} percolation realisations, R = {params.radius:g}, up to d = {params.d_max:g}")
+    return 0
+
+
+def _cmd_quasistatic(args) -> int:
+    from .quasistatic import run_quasistatic
+
+    params = Params(**_flag_values(args, ("--radius", "--samples", "--seed", "--first-sample", "--disorder",
+                                          "--adhesion", "--eps-th", "--theta-th", "--d-max", "--eps-max")))
+    workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1",
+                                                         lambda v: v >= 1)
+    _check_output(args.output)
+    path = run_quasistatic(params, args.output, workers=workers, progress=not args.quiet)
+    print(f"wrote {path}: {params.samples} quasi-static realisations, R = {params.radius:g}, "
+          f"D_s/<D_b> = {params.adhesion:g}, up to d = {params.d_max:g}")
     return 0
 
 
@@ -431,6 +462,8 @@ def main(argv=None) -> int:
             return _cmd_run(args)
         if args.command == "percolate":
             return _cmd_percolate(args)
+        if args.command == "quasistatic":
+            return _cmd_quasistatic(args)
         if args.command == "analyze":
             return _cmd_analyze(args)
         if args.command == "collapse":

@@ -1,0 +1,197 @@
+"""Event-driven quasi-static fracture (shrinkwarp.quasistatic): the limit of vanishing loading rate."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from helpers import make_solver, set_state
+
+from shrinkwarp.analysis.compare import same_realisations
+from shrinkwarp.analysis.stats import analyze_run
+from shrinkwarp.cli import main
+from shrinkwarp.lattice import build_lattice
+from shrinkwarp.params import Params
+from shrinkwarp.preload import (
+    first_break_strain,
+    shrinkage_load,
+    unit_shrinkage_response,
+)
+from shrinkwarp.quasistatic import quasistatic_breaks, run_quasistatic
+from shrinkwarp.timestep import stiffness_matrix
+
+EPS_TH, THETA_TH = 0.01, 0.05
+
+
+@pytest.fixture(scope="module")
+def lattice():
+    return build_lattice(7.0, delta=1.0, seed=3)
+
+
+def _d_s(lat, adhesion=0.08):
+    return adhesion * float(lat.mean_beam_stiffness)
+
+
+def _dense_reference(lat, d_s, n_breaks):
+    """The same event rule, written directly: a dense solve of K(mask) u = -g(mask) after every break."""
+    cells = lat.beam_cells
+    r0 = lat.cell_centroid[cells[:, 1]] - lat.cell_centroid[cells[:, 0]]
+    l0 = lat.beam_rest_length
+    n = r0 / l0[:, None]
+    intact = np.ones(lat.num_beams, dtype=bool)
+    eps, beams, strains = 0.0, [], []
+    for _ in range(n_breaks):
+        k = stiffness_matrix(lat, d_s, beam_mask=intact).toarray()
+        # a cell without intact beams has no rotational stiffness: pin its rotation (no load acts on it)
+        free = np.bincount(cells[intact].ravel(), minlength=lat.num_cells) == 0
+        k[3 * np.flatnonzero(free) + 2, 3 * np.flatnonzero(free) + 2] = 1.0
+        u = np.linalg.solve(k, -shrinkage_load(lat, beam_mask=intact).ravel()).reshape(-1, 3)
+        du = u[cells[:, 1], :2] - u[cells[:, 0], :2]
+        s = np.maximum(1 + np.sum(n * du, axis=1) / l0, 0)
+        psi = (r0[:, 0] * du[:, 1] - r0[:, 1] * du[:, 0]) / l0**2
+        bend = np.maximum(np.abs(u[cells[:, 0], 2] - psi), np.abs(u[cells[:, 1], 2] - psi))
+
+        def crit(e, s=s, bend=bend):
+            return (s * e / ((1 - e) * EPS_TH)) ** 2 + bend * e / THETA_TH
+
+        c = np.where(intact, crit(eps), -np.inf)
+        if c.max() < 1:
+            # bisection per beam for its break strain
+            lo, hi = np.zeros(len(s)), np.full(len(s), 0.5)
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                up = crit(mid) >= 1
+                hi = np.where(up, mid, hi)
+                lo = np.where(up, lo, mid)
+            roots = np.where(intact, hi, np.inf)
+            b = int(np.argmin(roots))
+            eps = float(roots[b])
+        else:
+            b = int(np.argmax(c))
+        beams.append(b)
+        strains.append(eps)
+        intact[b] = False
+    return np.array(beams), np.array(strains)
+
+
+def test_break_sequence_matches_a_dense_reference(lattice):
+    d_s = _d_s(lattice)
+    out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.25, refactor_every=16)
+    n = len(out["beam"])
+    assert n == int(np.ceil(0.25 * lattice.num_beams)) and out["stop_reason"] == "d_max"
+    beams, strains = _dense_reference(lattice, d_s, n)
+    np.testing.assert_array_equal(out["beam"], beams)
+    np.testing.assert_allclose(out["strain"], strains, rtol=1e-9)
+    # the rule has avalanches: several breaks at one strain, and the strain never goes down
+    assert np.all(np.diff(out["strain"]) >= 0)
+    assert len(np.unique(out["strain"])) < n
+
+
+def test_woodbury_updates_agree_with_refactorising_every_break(lattice):
+    """Strong adhesion to d = 0.8: many cells lose their last beam between refactorisations."""
+    d_s = _d_s(lattice, 5.0)
+    a = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.8, refactor_every=0)
+    b = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.8, refactor_every=50)
+    assert a["refactorisations"] == len(a["beam"]) + 1 and b["refactorisations"] < 12
+    isolated = np.bincount(lattice.beam_cells[b["intact"]].ravel(), minlength=lattice.num_cells) == 0
+    assert isolated.sum() > 10
+    assert np.all(b["rotation"][isolated] == pytest.approx(0.0, abs=1e-12))
+    np.testing.assert_array_equal(a["beam"], b["beam"])
+    np.testing.assert_allclose(a["strain"], b["strain"], rtol=1e-10)
+    np.testing.assert_allclose(a["value"], b["value"], rtol=1e-8)
+    np.testing.assert_allclose(b["displacement"], a["displacement"], atol=1e-10 * np.abs(a["displacement"]).max())
+
+
+def test_each_event_obeys_the_rule(lattice):
+    d_s = _d_s(lattice)
+    out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.3)
+    u1, phi1 = unit_shrinkage_response(lattice, d_s)
+    assert out["strain"][0] == pytest.approx(first_break_strain(lattice, u1, phi1, eps_th=EPS_TH, theta_th=THETA_TH),
+                                             rel=1e-9)
+    assert np.all(out["value"] >= 1 - 1e-9)  # every beam broke at or above the threshold
+    # final state: the equilibrium of the surviving beams, and none of them meets the rule
+    intact = out["intact"]
+    assert intact.sum() == lattice.num_beams - len(out["beam"])
+    u1, phi1 = unit_shrinkage_response(lattice, d_s, beam_mask=intact)
+    eps = out["final_strain"]
+    np.testing.assert_allclose(out["displacement"], eps * u1, atol=1e-9 * np.abs(eps * u1).max())
+    out2 = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=1.0, eps_max=eps * (1 + 1e-12))
+    # run on with the strain capped just above the final one: the next breaks come only above it
+    assert len(out2["beam"]) >= len(out["beam"])
+    assert out2["stop_reason"] == "eps_max"
+    np.testing.assert_array_equal(out2["beam"][: len(out["beam"])], out["beam"])
+    # where the strain would have to rise, no surviving beam meets the rule
+    u1, phi1 = unit_shrinkage_response(lattice, d_s, beam_mask=out2["intact"])
+    rest = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=1.0,
+                              eps_max=out2["final_strain"] * (1 - 1e-9))
+    assert len(rest["beam"]) < len(out2["beam"])
+
+
+def test_equilibrium_balances_the_forces_of_the_dynamic_solver():
+    """eps u_1(mask) with the same beams broken is at rest under the Warp force kernels.
+
+    Contact is off: the quasi-static solver has none, and in this state some broken beams'
+    faces press on each other (with E_c = E the residual is ten times larger, measured).
+    """
+    solver = make_solver(6.0, rate=1e-4, damping=0.0, precision="float64", delta=1.0, contact_modulus=0.0)
+    lat, info = solver.model.lattices[0], solver.model.samples[0]
+    out = quasistatic_breaks(lat, info.substrate_stiffness, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.2)
+    broken = ~out["intact"]
+    u1, phi1 = out["displacement"] / out["final_strain"], out["rotation"] / out["final_strain"]
+    # a tenth of the final strain: the mask is the same, and the residual of the geometric
+    # nonlinearity, which grows like eps relative to the beam loads, is ten times smaller
+    steps = round(0.1 * out["final_strain"] / (1e-4 * info.dt))
+    eps = 1e-4 * info.dt * steps
+
+    def max_force(u, phi):
+        set_state(solver, u, phi, load_step=steps - 1)  # cell_loads sees the next loading step's l
+        solver.state.beam_break_step.assign(np.where(broken, 0, -1).astype(np.int32))
+        force, torque = solver.cell_loads()
+        return max(np.abs(force).max(), np.abs(torque).max())
+
+    scale = float(lat.mean_beam_stiffness) * eps  # the load of a beam at the strain eps
+    assert max_force(eps * u1, eps * phi1) < 0.01 * scale
+    # the response of the intact lattice is far from equilibrium with those beams broken
+    v1, w1 = unit_shrinkage_response(lat, info.substrate_stiffness)
+    assert max_force(eps * v1, eps * w1) > 0.2 * scale
+
+
+def test_bad_input_is_refused(lattice):
+    with pytest.raises(ValueError, match="substrate_stiffness"):
+        quasistatic_breaks(lattice, 0.0, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.4)
+    with pytest.raises(ValueError, match="d_max"):
+        quasistatic_breaks(lattice, 0.1, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.0)
+    with pytest.raises(ValueError, match="eps_th"):
+        quasistatic_breaks(lattice, 0.1, eps_th=-1.0, theta_th=THETA_TH, d_max=0.4)
+
+
+def test_run_file_is_read_by_the_analysis_and_pairs_with_a_dynamic_run(tmp_path):
+    params = Params(radius=6.0, samples=3, adhesion=0.5, d_max=0.5)
+    path = run_quasistatic(params, tmp_path / "qs.h5", workers=1, progress=False)
+    with h5py.File(path) as f:
+        assert f.attrs["mode"] == "quasistatic" and bool(f.attrs["complete"])
+        recorded = json.loads(f.attrs["params_json"])
+        assert recorded["adhesion"] == 0.5 and recorded["eps_th"] == params.eps_th and "rate" not in recorded
+        strains = [f["realisations"][k]["breaks"]["strain"][()] for k in f["realisations"]]
+    assert all(np.all(np.diff(s) >= 0) and s[0] > 0 for s in strains)
+    analysis = analyze_run(path, n_boot=20)
+    assert 0 < analysis.critical.d_c < 0.5
+    # the dynamic run of the same parameters holds the same lattices, so comparisons pair them
+    dyn = {"params_json": json.dumps(params.to_dict()), "samples": 3, "sources_json": '["x"]'}
+    qs = {"params_json": json.dumps(recorded), "samples": 3, "sources_json": '["y"]'}
+    assert same_realisations(qs, dyn)
+    # two workers give the same file contents
+    path2 = run_quasistatic(params, tmp_path / "qs2.h5", workers=2, progress=False)
+    with h5py.File(path) as a, h5py.File(path2) as b:
+        for k in a["realisations"]:
+            np.testing.assert_array_equal(a["realisations"][k]["breaks"]["beam"][()],
+                                          b["realisations"][k]["breaks"]["beam"][()])
+
+
+def test_cli(tmp_path, capsys):
+    out = tmp_path / "q.h5"
+    assert main(["quasistatic", "--radius", "5", "--samples", "2", "--d-max", "0.3", "--quiet", "-o", str(out)]) == 0
+    assert out.is_file() and "quasi-static realisations" in capsys.readouterr().out
+    assert main(["quasistatic", "--radius", "5", "--adhesion", "0", "-o", str(tmp_path / "bad.h5")]) == 2
+    assert "adhesion" in capsys.readouterr().err
+    assert main(["quasistatic", "--radius", "5", "--workers", "0", "-o", str(tmp_path / "bad.h5")]) == 2
