@@ -1,4 +1,5 @@
 """Validation studies of issue 6: time step, loading rate, damping, loading protocol, d_c(adhesion),
+contact, the quasi-static limit (event-driven, CPU: studies quasistatic and quasistatic-contact0),
 and the dependence of d_c on the breaking thresholds and the disorder.
 
 Each study is a list of cases, each case a set of parameters that differ from the package defaults,
@@ -126,8 +127,12 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
     # the contact of broken beams' faces switched off (the quasi-static solver has none)
     out["contact"] = [middle, Case("a0p08_rate1e-05_contact0", base(0.08, rate=REFERENCE_RATE, contact_modulus=0.0),
                                    middle.name)]
-    # the limit of vanishing rate (shrinkwarp.quasistatic, CPU), against constant rate 1e-5
+    # the limit of vanishing rate (shrinkwarp.quasistatic, CPU), against constant rate 1e-5: with
+    # the contact of broken faces (the model's) and without it (to pair with the contact study)
     out["quasistatic"] = [Case(f"a{_adh(a)}_quasistatic", base(a, quasistatic=True), ref(a).name) for a in adhesions]
+    out["quasistatic-contact0"] = [
+        Case(f"a{_adh(a)}_quasistatic_contact0", base(a, quasistatic=True, contact_modulus=0.0), ref(a).name)
+        for a in adhesions]
     return out
 
 

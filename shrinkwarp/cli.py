@@ -47,6 +47,10 @@ FLAGS = {
     "--on-divergence": ("on_divergence", str, "stop-realisation (default) or stop-run"),
 }
 
+# the flags that mean something for the quasi-static solver (no rate, time step or damping)
+QUASISTATIC_FLAGS = ("--radius", "--samples", "--seed", "--first-sample", "--disorder", "--adhesion", "--eps-th",
+                     "--theta-th", "--contact-modulus", "--d-max", "--eps-max")
+
 
 _FLAG_OF = {name: flag for flag, (name, _, _) in FLAGS.items()}
 
@@ -106,12 +110,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="the quasi-static limit on the same lattices (event-driven, CPU), same file layout",
         description="Event-driven quasi-static fracture (shrinkwarp.quasistatic): the linear elastic equilibrium "
         "is solved after every break; a beam that meets the breaking rule at the current shrinkage breaks (the "
-        "most loaded first), otherwise the shrinkage rises to the next break. No inertia, damping or time: the "
+        "most loaded first), otherwise the shrinkage rises to the next break; the faces of broken beams repel where "
+        "they press on each other (--contact-modulus, as in the dynamic model). No inertia, damping or time: the "
         "limit of vanishing loading rate, as a reference for the dynamic runs. Writes a run file (mode "
         "'quasistatic') that every analysis reads unchanged.",
     )
-    for flag in ("--radius", "--samples", "--seed", "--first-sample", "--disorder", "--adhesion", "--eps-th",
-                 "--theta-th", "--d-max", "--eps-max"):
+    for flag in QUASISTATIC_FLAGS:
         name, _, text = FLAGS[flag]
         qs.add_argument(flag, dest=name, metavar=name.upper(), default=None, help=text)
     qs.add_argument("--workers", default=None, help="processes sharing the realisations (default: all cores)")
@@ -275,8 +279,7 @@ def _cmd_percolate(args) -> int:
 def _cmd_quasistatic(args) -> int:
     from .quasistatic import run_quasistatic
 
-    params = Params(**_flag_values(args, ("--radius", "--samples", "--seed", "--first-sample", "--disorder",
-                                          "--adhesion", "--eps-th", "--theta-th", "--d-max", "--eps-max")))
+    params = Params(**_flag_values(args, QUASISTATIC_FLAGS))
     workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1",
                                                          lambda v: v >= 1)
     _check_output(args.output)

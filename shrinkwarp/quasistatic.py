@@ -15,8 +15,10 @@ one beam:
 
 Then the equilibrium is solved again. There is no inertia, no damping and no time: a break
 sheds its load by static redistribution only, which is the limit s -> 0 of an overdamped
-dynamic run. Contact between the faces of broken beams is left out (under shrinkage the cracks
-open). Each re-solve uses the Woodbury identity on a sparse LU factorisation of a recent
+dynamic run. The faces of broken beams repel where they press on each other, as in the dynamic
+model (for small motions its overlap force is a compression-only layer along the shared edge;
+``contact_modulus`` 0 switches it off); the problem stays homogeneous in eps, so each event solves
+one contact problem at unit strain by Newton steps on the parts of the faces in contact. Each re-solve uses the Woodbury identity on a sparse LU factorisation of a recent
 stiffness matrix (a broken beam removes a block of rank 3), refactorised every
 ``refactor_every`` breaks, so an event costs one triangular solve with three right-hand sides.
 
@@ -27,8 +29,12 @@ unchanged. A break's ``step`` is its event number, ``strain`` the shrinkage at w
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import shutil
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -47,7 +53,7 @@ BREAK_BEND = 2
 
 # the parameters that mean something for the quasi-static limit (no rate, time step or damping)
 QUASISTATIC_PARAMS = ("radius", "samples", "seed", "first_sample", "delta", "adhesion", "eps_th", "theta_th",
-                      "d_max", "eps_max")
+                      "contact_modulus", "d_max", "eps_max")
 
 
 class _Equilibrium:
@@ -61,13 +67,19 @@ class _Equilibrium:
     column with C = -1), which changes nothing else, since no load acts on it.
     """
 
-    SPRING = 1.0  # the rotational spring of a cell without intact beams (any positive value)
+    SPRING = 1e-6  # the rotational pin of a cell without intact beams, in units of <D_b>
+    # Newton on the contact stops when no face's contact part moves by more than this fraction of
+    # the face (its moments relative to w, w^2, w^3): far below what decides the break order
+    CONTACT_TOL = 1e-9
 
-    def __init__(self, lattice, substrate_stiffness: float, refactor_every: int):
+    def __init__(self, lattice, substrate_stiffness: float, refactor_every: int, contact_modulus: float = 0.0):
         self.lattice = lattice
         self.d_s = substrate_stiffness
         self.refactor_every = refactor_every
-        self.capacity = 3 * refactor_every + 12  # columns of W between refactorisations
+        self.capacity = 3 * refactor_every + 64  # columns of W between refactorisations
+        self.spring = self.SPRING * float(lattice.mean_beam_stiffness)
+        self.contact = contact_modulus
+        self._faces(lattice)
         cells = lattice.beam_cells
         self.dofs = np.stack([3 * cells[:, 0], 3 * cells[:, 0] + 1, 3 * cells[:, 0] + 2,
                               3 * cells[:, 1], 3 * cells[:, 1] + 1, 3 * cells[:, 1] + 2], axis=1)
@@ -82,6 +94,71 @@ class _Equilibrium:
         # coefficients of that share in the beam's factor: V a = share (exact, the share lies in its range)
         self.load_coeff = np.einsum("blk,bk->bl", np.linalg.pinv(self.factors), load)
         self.refactorisations = 0
+        self.contact_iterations = 0
+
+    def _faces(self, lat):
+        """The shared edge of every beam as a contact face once the beam is broken.
+
+        Along the edge p(s) = P0 + s tau, s in [0, w], the normal gap between the two cells' material
+        points is g(s) = (a0 + s a1) . q over the beam's six unknowns q (positive: opening). The
+        dynamic model's repulsion E_c A_ov / l0 at the overlap's centroid is, for small motions, a
+        compression-only layer of stiffness k = E_c / l0 per unit length along the edge: energy
+        k/2 * integral of min(g, 0)^2 ds, stiffness k A G A^T with A = [a0 a1] and G the moments
+        (1, s, s^2) of the part of the edge in contact.
+        """
+        cells = lat.beam_cells
+        ci, cj = lat.cell_centroid[cells[:, 0]], lat.cell_centroid[cells[:, 1]]
+        p0, p1 = lat.beam_edge[:, 0], lat.beam_edge[:, 1]
+        width = np.linalg.norm(p1 - p0, axis=1)
+        tau = (p1 - p0) / width[:, None]
+        nu = np.stack([tau[:, 1], -tau[:, 0]], axis=1)
+        nu *= np.sign(np.sum(nu * (cj - ci), axis=1))[:, None]  # from i towards j
+
+        def cross(a, b):
+            return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+
+        zeros = np.zeros(len(width))
+        self.face_a0 = np.stack([-nu[:, 0], -nu[:, 1], cross(nu, p0 - ci), nu[:, 0], nu[:, 1], -cross(nu, p0 - cj)], axis=1)
+        self.face_a1 = np.stack([zeros, zeros, cross(nu, tau), zeros, zeros, -cross(nu, tau)], axis=1)
+        self.face_width = width
+        self.face_k = self.contact / lat.beam_rest_length
+        self.face_g = np.zeros((len(width), 3))  # the moments of the contact each face has in the operator
+
+    def _face_blocks(self, faces, moments):
+        """(F, 6, 6) contact stiffness k A G A^T of ``faces`` with ``moments`` (F, 3): (L, M1, M2)."""
+        g = np.empty((len(faces), 2, 2))
+        g[:, 0, 0], g[:, 0, 1], g[:, 1, 0], g[:, 1, 1] = moments[:, 0], moments[:, 1], moments[:, 1], moments[:, 2]
+        a = np.stack([self.face_a0[faces], self.face_a1[faces]], axis=2)  # (F, 6, 2)
+        return self.face_k[faces, None, None] * np.einsum("fkm,fmn,fln->fkl", a, g, a)
+
+    @staticmethod
+    def contact_moments(alpha, beta, width):
+        """Moments (L, M1, M2) of the part of [0, w] where alpha + beta s < 0."""
+        end = alpha + beta * width
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = np.clip(-alpha / beta, 0.0, width)
+        lo = np.where(alpha < 0, 0.0, np.where(end < 0, root, width))
+        hi = np.where(alpha < 0, np.where(end < 0, width, root), width)
+        return np.stack([hi - lo, (hi**2 - lo**2) / 2, (hi**3 - lo**3) / 3], axis=1)
+
+    def set_contacts(self, faces, moments, mask):
+        """Give ``faces`` the contact ``moments`` (as Woodbury columns, or by refactorising)."""
+        blocks = self._face_blocks(faces, moments - self.face_g[faces])
+        vals, vecs = np.linalg.eigh(blocks)  # rank <= 2: the two largest |eigenvalues|
+        order = np.argsort(np.abs(vals), axis=1)[:, -2:]
+        lam = np.take_along_axis(vals, order, axis=1)
+        vec = np.take_along_axis(vecs, order[:, None, :], axis=2)
+        keep = np.abs(lam) > 1e-14 * np.abs(lam).max(initial=0.0)
+        self.face_g[faces] = moments
+        n = int(keep.sum())
+        if self.m + n > self.capacity:
+            self.reset(mask)
+            return
+        f_idx, e_idx = np.nonzero(keep)
+        dofs = self.dofs[faces[f_idx]]
+        cols = vec[f_idx, :, e_idx] * np.sqrt(np.abs(lam[f_idx, e_idx]))[:, None]
+        # added stiffness (lam > 0) is a column with C = -1 in K = K_ref - W C W^T
+        self._append(dofs, cols, np.zeros(n), -np.sign(lam[f_idx, e_idx]))
 
     def reset(self, mask: np.ndarray):
         from scipy import sparse
@@ -90,8 +167,15 @@ class _Equilibrium:
         lat = self.lattice
         self.degree = np.bincount(lat.beam_cells[mask].ravel(), minlength=lat.num_cells)
         spin = np.zeros(3 * lat.num_cells)
-        spin[2::3] = np.where(self.degree == 0, self.SPRING, 0.0)
-        k = (stiffness_matrix(lat, self.d_s, beam_mask=mask) + sparse.diags(spin)).tocsc()
+        spin[2::3] = np.where(self.degree == 0, self.spring, 0.0)
+        k = stiffness_matrix(lat, self.d_s, beam_mask=mask) + sparse.diags(spin)
+        faces = np.flatnonzero(self.face_g[:, 0] > 0)
+        if len(faces):
+            blocks = self._face_blocks(faces, self.face_g[faces])
+            dofs = self.dofs[faces]
+            rows, cols = np.repeat(dofs, 6, axis=1).ravel(), np.tile(dofs, (1, 6)).ravel()
+            k = k + sparse.coo_matrix((blocks.ravel(), (rows, cols)), shape=k.shape).tocsr()
+        k = k.tocsc()
         self.lu = splu(k, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         self.y0 = self.lu.solve(-shrinkage_load(lat, beam_mask=mask).ravel())
         self.removed = 0
@@ -128,14 +212,40 @@ class _Equilibrium:
             return
         self.degree[ends] -= 1
         dofs = [self.dofs[beam]] * 3 + [np.full(6, 3 * c + 2) for c in isolated]
-        vals = list(self.factors[beam].T) + [np.array([np.sqrt(self.SPRING), 0, 0, 0, 0, 0])] * len(isolated)
+        vals = list(self.factors[beam].T) + [np.array([np.sqrt(self.spring), 0, 0, 0, 0, 0])] * len(isolated)
         load = list(self.load_coeff[beam]) + [0.0] * len(isolated)
         sign = [1.0] * 3 + [-1.0] * len(isolated)
         self._append(np.array(dofs), np.array(vals), np.array(load), np.array(sign))
         self.removed += 1
 
+    def equilibrium(self, mask, max_iterations: int = 200) -> tuple[np.ndarray, np.ndarray]:
+        """(u_1, phi_1) with the contact of the broken beams' faces (Newton on the contact parts).
+
+        The energy is piecewise quadratic and its gradient continuous (the contact stiffness
+        vanishes where a face's part in contact ends), so solving with the contact parts of the
+        last solution is a Newton step; it stops when no face's contact part changes.
+        """
+        u1, phi1 = self.response()
+        if self.contact == 0:
+            return u1, phi1
+        broken = np.flatnonzero(~mask)
+        width = self.face_width[broken]
+        scale = np.stack([width, width**2, width**3], axis=1)
+        for _ in range(max_iterations):
+            q = np.concatenate([u1, phi1[:, None]], axis=1).ravel()[self.dofs[broken]]
+            alpha = np.sum(self.face_a0[broken] * q, axis=1)
+            beta = np.sum(self.face_a1[broken] * q, axis=1)
+            moments = self.contact_moments(alpha, beta, width)
+            changed = np.flatnonzero(np.any(np.abs(moments - self.face_g[broken]) > self.CONTACT_TOL * scale, axis=1))
+            if not len(changed):
+                return u1, phi1
+            self.contact_iterations += 1
+            self.set_contacts(broken[changed], moments[changed], mask)
+            u1, phi1 = self.response()
+        raise RuntimeError(f"contact of the broken faces did not converge in {max_iterations} Newton steps")
+
     def response(self) -> tuple[np.ndarray, np.ndarray]:
-        """(u_1 (N, 2), phi_1 (N,)) of the current mask."""
+        """(u_1 (N, 2), phi_1 (N,)) of the current operator (beams, pins and contact parts as set)."""
         u = self.y0
         m = self.m
         if m:
@@ -187,7 +297,8 @@ def _break_strains(stretch, bend, eps_th, theta_th):
 
 
 def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, theta_th: float, d_max: float,
-                       eps_max: float = 0.3, refactor_every: int = 64, progress=None) -> dict:
+                       eps_max: float = 0.3, contact_modulus: float = 1.0, refactor_every: int = 64,
+                       progress=None) -> dict:
     """The quasi-static break sequence of one lattice (module docstring), up to ``d_max``.
 
     Args:
@@ -196,6 +307,8 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         eps_th, theta_th: The breaking thresholds (MODEL.md section 4).
         d_max: Stop once this fraction of the beams is broken.
         eps_max: Stop if the shrinkage would have to exceed this to break another beam.
+        contact_modulus: E_c of the faces of broken beams (0: no contact), as in the dynamic model
+            for small motions (see ``_Equilibrium._faces``).
         refactor_every: Breaks between sparse refactorisations (a speed knob; results agree to
             round-off for any value).
         progress: Optional callable, called with the number of beams broken at each event.
@@ -213,10 +326,12 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         raise ValueError(f"d_max must be in (0, 1], got {d_max}")
     if refactor_every < 0:
         raise ValueError(f"refactor_every must be >= 0, got {refactor_every}")
+    if not contact_modulus >= 0:
+        raise ValueError(f"contact_modulus must be >= 0, got {contact_modulus}")
     nb = lattice.num_beams
     target = int(math.ceil(d_max * nb - 1e-9))
     intact = np.ones(nb, dtype=bool)
-    eq = _Equilibrium(lattice, substrate_stiffness, refactor_every)
+    eq = _Equilibrium(lattice, substrate_stiffness, refactor_every, contact_modulus)
     eq.reset(intact)
     beams, strains, values, modes = [], [], [], []
     eps = 0.0
@@ -244,7 +359,7 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         modes.append(BREAK_STRETCH if stretch_part >= bend[b] * eps / theta_th else BREAK_BEND)
         intact[b] = False
         eq.remove(b, intact)
-        u1, phi1 = eq.response()
+        u1, phi1 = eq.equilibrium(intact)
         if progress is not None:
             progress(len(beams))
     return {
@@ -258,17 +373,46 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         "rotation": eps * phi1,
         "intact": intact,
         "refactorisations": eq.refactorisations,
+        "contact_iterations": eq.contact_iterations,
+        "contact_faces": int(np.count_nonzero(eq.face_g[:, 0] > 0)),
     }
 
 
 _BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _one(lattice, d_s, eps_th, theta_th, d_max, eps_max, refactor_every):
+def _one(lattice, d_s, eps_th, theta_th, d_max, eps_max, contact_modulus, refactor_every):
     start = time.perf_counter()
     out = quasistatic_breaks(lattice, d_s, eps_th=eps_th, theta_th=theta_th, d_max=d_max, eps_max=eps_max,
-                             refactor_every=refactor_every)
+                             contact_modulus=contact_modulus, refactor_every=refactor_every)
     out["wall_time"] = time.perf_counter() - start
+    return out
+
+
+def parts_path(output) -> Path:
+    """Where a quasi-static run writing ``output`` keeps its finished realisations: ``OUTPUT.parts/``."""
+    output = Path(output)
+    return output.with_name(output.name + ".parts")
+
+
+_PART_KEYS = ("beam", "strain", "value", "mode", "displacement", "rotation", "intact")
+
+
+def _save_part(folder: Path, index: int, tag: str, out: dict):
+    """One finished realisation, written under a temporary name and renamed (a crash leaves no half file)."""
+    tmp = folder / f"{index:05d}.tmp.npz"
+    meta = {k: out[k] for k in ("stop_reason", "final_strain", "refactorisations", "contact_iterations",
+                                "contact_faces", "wall_time")}
+    np.savez(tmp, tag=tag, meta=json.dumps(meta), **{k: out[k] for k in _PART_KEYS})
+    os.replace(tmp, folder / f"{index:05d}.npz")
+
+
+def _load_part(path: Path, tag: str) -> dict:
+    with np.load(path) as f:
+        if str(f["tag"]) != tag:
+            raise ValueError(f"{path} was computed with other parameters; remove {path.parent} to start afresh")
+        out = {k: f[k] for k in _PART_KEYS}
+        out.update(json.loads(str(f["meta"])))
     return out
 
 
@@ -277,32 +421,50 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
     """Quasi-static ensemble on the lattices of ``params`` (the realisations of a dynamic run); writes ``output``.
 
     ``workers`` processes share the realisations (default: all cores). Uses radius, samples,
-    seed, first_sample, delta, adhesion, eps_th, theta_th, d_max and eps_max of ``params``.
+    seed, first_sample, delta, adhesion, eps_th, theta_th, contact_modulus, d_max and eps_max of
+    ``params``. Each finished realisation is kept in ``OUTPUT.parts/`` until the run file is
+    written, so a run that is stopped and started again with the same parameters only computes
+    the realisations it lacks.
     """
-    import os
-
     from tqdm.auto import tqdm
 
     start = time.perf_counter()
     lattices, seeds, _ = build_lattices(params, with_omega=False)
-    args = [(lat, params.adhesion * float(lat.mean_beam_stiffness), params.eps_th, params.theta_th, params.d_max,
-             params.eps_max, refactor_every) for lat in lattices]
-    workers = min(os.cpu_count() or 1, len(args)) if workers is None else max(1, workers)
-    bar = tqdm(total=len(args), disable=not progress, leave=False, unit="sample")
-    if workers > 1 and len(args) > 1:
+    params_dict = {k: v for k, v in params.to_dict().items() if k in QUASISTATIC_PARAMS}
+    folder = parts_path(output)
+    folder.mkdir(parents=True, exist_ok=True)
+    outs: dict[int, dict] = {}
+    todo = []
+    for k, (lat, lat_seed) in enumerate(zip(lattices, seeds)):
+        index = params.first_sample + k
+        tag = json.dumps({**params_dict, "lattice_seed": lat_seed, "refactor_every": refactor_every}, sort_keys=True)
+        part = folder / f"{index:05d}.npz"
+        if part.is_file():
+            outs[k] = _load_part(part, tag)
+        else:
+            todo.append((k, index, tag, (lat, params.adhesion * float(lat.mean_beam_stiffness), params.eps_th,
+                                         params.theta_th, params.d_max, params.eps_max, params.contact_modulus,
+                                         refactor_every)))
+    workers = min(os.cpu_count() or 1, max(len(todo), 1)) if workers is None else max(1, workers)
+    bar = tqdm(total=len(lattices), initial=len(outs), disable=not progress, leave=False, unit="sample")
+
+    def finished(k, index, tag, out):
+        _save_part(folder, index, tag, out)
+        outs[k] = out
+        bar.update()
+
+    if workers > 1 and len(todo) > 1:
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
         # one BLAS thread per worker (its dense algebra is small), set before the workers import numpy
         saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
         os.environ.update({k: "1" for k in _BLAS_THREADS})
         try:
             with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-                futures = [pool.submit(_one, *a) for a in args]
-                outs = []
-                for fut in futures:
-                    outs.append(fut.result())
-                    bar.update()
+                futures = {pool.submit(_one, *a): (k, index, tag) for k, index, tag, a in todo}
+                for fut in as_completed(futures):
+                    finished(*futures[fut], fut.result())
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -310,11 +472,10 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
                 else:
                     os.environ[k] = v
     else:
-        outs = []
-        for a in args:
-            outs.append(_one(*a))
-            bar.update()
+        for k, index, tag, a in todo:
+            finished(k, index, tag, _one(*a))
     bar.close()
+    outs = [outs[k] for k in range(len(lattices))]
     results = []
     for k, (lat, lat_seed, out) in enumerate(zip(lattices, seeds, outs)):
         n, nb = len(out["beam"]), lat.num_beams
@@ -334,6 +495,8 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
                     "final_damage": n / nb,
                     "stop_reason": out["stop_reason"],
                     "refactorisations": out["refactorisations"],
+                    "contact_iterations": out["contact_iterations"],
+                    "contact_faces": out["contact_faces"],
                     "wall_time": out["wall_time"],
                 },
                 lattice=lat,
@@ -363,5 +526,6 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
         "refactor_every": refactor_every,
         "lattice_seed_rule": "numpy SeedSequence([seed, index]).generate_state(1, uint32)[0]",
     }
-    params_dict = {k: v for k, v in params.to_dict().items() if k in QUASISTATIC_PARAMS}
-    return write_run(output, params=params_dict, attrs=attrs, realisations=results)
+    path = write_run(output, params=params_dict, attrs=attrs, realisations=results)
+    shutil.rmtree(folder, ignore_errors=True)
+    return path

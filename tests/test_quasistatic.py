@@ -76,7 +76,8 @@ def _dense_reference(lat, d_s, n_breaks):
 
 def test_break_sequence_matches_a_dense_reference(lattice):
     d_s = _d_s(lattice)
-    out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.25, refactor_every=16)
+    out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.25, refactor_every=16,
+                             contact_modulus=0.0)
     n = len(out["beam"])
     assert n == int(np.ceil(0.25 * lattice.num_beams)) and out["stop_reason"] == "d_max"
     beams, strains = _dense_reference(lattice, d_s, n)
@@ -87,15 +88,20 @@ def test_break_sequence_matches_a_dense_reference(lattice):
     assert len(np.unique(out["strain"])) < n
 
 
-def test_woodbury_updates_agree_with_refactorising_every_break(lattice):
+@pytest.mark.parametrize("contact", [0.0, 1.0])
+def test_woodbury_updates_agree_with_refactorising_every_break(lattice, contact):
     """Strong adhesion to d = 0.8: many cells lose their last beam between refactorisations."""
     d_s = _d_s(lattice, 5.0)
-    a = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.8, refactor_every=0)
-    b = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.8, refactor_every=50)
-    assert a["refactorisations"] == len(a["beam"]) + 1 and b["refactorisations"] < 12
+    a = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.8, refactor_every=0,
+                           contact_modulus=contact)
+    b = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.8, refactor_every=50,
+                           contact_modulus=contact)
+    assert a["refactorisations"] >= len(a["beam"]) + 1 and b["refactorisations"] < a["refactorisations"] / 5
+    assert (b["contact_faces"] > 0) == (contact > 0)
     isolated = np.bincount(lattice.beam_cells[b["intact"]].ravel(), minlength=lattice.num_cells) == 0
     assert isolated.sum() > 10
-    assert np.all(b["rotation"][isolated] == pytest.approx(0.0, abs=1e-12))
+    if not contact:  # nothing acts on a cell without beams (with contact its faces may turn it)
+        assert np.abs(b["rotation"][isolated]).max() < 1e-8 * np.abs(b["rotation"]).max()
     np.testing.assert_array_equal(a["beam"], b["beam"])
     np.testing.assert_allclose(a["strain"], b["strain"], rtol=1e-10)
     np.testing.assert_allclose(a["value"], b["value"], rtol=1e-8)
@@ -104,7 +110,7 @@ def test_woodbury_updates_agree_with_refactorising_every_break(lattice):
 
 def test_each_event_obeys_the_rule(lattice):
     d_s = _d_s(lattice)
-    out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.3)
+    out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.3, contact_modulus=0.0)
     u1, phi1 = unit_shrinkage_response(lattice, d_s)
     assert out["strain"][0] == pytest.approx(first_break_strain(lattice, u1, phi1, eps_th=EPS_TH, theta_th=THETA_TH),
                                              rel=1e-9)
@@ -115,7 +121,8 @@ def test_each_event_obeys_the_rule(lattice):
     u1, phi1 = unit_shrinkage_response(lattice, d_s, beam_mask=intact)
     eps = out["final_strain"]
     np.testing.assert_allclose(out["displacement"], eps * u1, atol=1e-9 * np.abs(eps * u1).max())
-    out2 = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=1.0, eps_max=eps * (1 + 1e-12))
+    out2 = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=1.0, eps_max=eps * (1 + 1e-12),
+                              contact_modulus=0.0)
     # run on with the strain capped just above the final one: the next breaks come only above it
     assert len(out2["beam"]) >= len(out["beam"])
     assert out2["stop_reason"] == "eps_max"
@@ -123,24 +130,30 @@ def test_each_event_obeys_the_rule(lattice):
     # where the strain would have to rise, no surviving beam meets the rule
     u1, phi1 = unit_shrinkage_response(lattice, d_s, beam_mask=out2["intact"])
     rest = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=1.0,
-                              eps_max=out2["final_strain"] * (1 - 1e-9))
+                              eps_max=out2["final_strain"] * (1 - 1e-9), contact_modulus=0.0)
     assert len(rest["beam"]) < len(out2["beam"])
 
 
-def test_equilibrium_balances_the_forces_of_the_dynamic_solver():
+@pytest.mark.parametrize("contact", [0.0, 1.0])
+def test_equilibrium_balances_the_forces_of_the_dynamic_solver(contact):
     """eps u_1(mask) with the same beams broken is at rest under the Warp force kernels.
 
-    Contact is off: the quasi-static solver has none, and in this state some broken beams'
-    faces press on each other (with E_c = E the residual is ten times larger, measured).
+    With contact the Warp kernels clip the cells' polygons; the quasi-static solver's contact is
+    their small-motion limit (a compression-only layer along each broken face). Both residuals
+    are the linearisation's, which grows like eps relative to the beam loads (measured: 0.06,
+    0.015, 0.003 of eps at 0.4, 0.1, 0.02 of the final strain), so the check is made at 0.02.
     """
-    solver = make_solver(6.0, rate=1e-4, damping=0.0, precision="float64", delta=1.0, contact_modulus=0.0)
+    solver = make_solver(6.0, rate=1e-4, damping=0.0, precision="float64", delta=1.0, contact_modulus=contact)
     lat, info = solver.model.lattices[0], solver.model.samples[0]
-    out = quasistatic_breaks(lat, info.substrate_stiffness, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.2)
+
+    def state(contact_modulus):
+        out = quasistatic_breaks(lat, info.substrate_stiffness, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.3,
+                                 contact_modulus=contact_modulus)
+        return out, out["displacement"] / out["final_strain"], out["rotation"] / out["final_strain"]
+
+    out, u1, phi1 = state(contact)
     broken = ~out["intact"]
-    u1, phi1 = out["displacement"] / out["final_strain"], out["rotation"] / out["final_strain"]
-    # a tenth of the final strain: the mask is the same, and the residual of the geometric
-    # nonlinearity, which grows like eps relative to the beam loads, is ten times smaller
-    steps = round(0.1 * out["final_strain"] / (1e-4 * info.dt))
+    steps = round(0.02 * out["final_strain"] / (1e-4 * info.dt))
     eps = 1e-4 * info.dt * steps
 
     def max_force(u, phi):
@@ -154,6 +167,23 @@ def test_equilibrium_balances_the_forces_of_the_dynamic_solver():
     # the response of the intact lattice is far from equilibrium with those beams broken
     v1, w1 = unit_shrinkage_response(lat, info.substrate_stiffness)
     assert max_force(eps * v1, eps * w1) > 0.2 * scale
+    if contact:
+        # in this state faces press on each other: without their contact the solver is off
+        assert out["contact_faces"] > 0
+        _, v1, w1 = state(0.0)
+        assert max_force(eps * v1, eps * w1) > 0.1 * scale
+
+
+def test_contact_moments_of_a_face():
+    from shrinkwarp.quasistatic import _Equilibrium
+
+    w = np.array([2.0, 2.0, 2.0, 2.0, 2.0])
+    alpha = np.array([-1.0, 1.0, -1.0, 1.0, 0.0])  # gap at s = 0
+    beta = np.array([0.0, 0.0, 1.0, -1.0, 0.0])  # slope: in contact where alpha + beta s < 0
+    m = _Equilibrium.contact_moments(alpha, beta, w)
+    # all of [0, 2]; none; [0, 1]; [1, 2]; none (touching, no overlap)
+    expected = [(2, 2, 8 / 3), (0, 0, 0), (1, 0.5, 1 / 3), (1, 1.5, 7 / 3), (0, 0, 0)]
+    np.testing.assert_allclose(m, expected, atol=1e-15)
 
 
 def test_bad_input_is_refused(lattice):
@@ -163,6 +193,8 @@ def test_bad_input_is_refused(lattice):
         quasistatic_breaks(lattice, 0.1, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.0)
     with pytest.raises(ValueError, match="eps_th"):
         quasistatic_breaks(lattice, 0.1, eps_th=-1.0, theta_th=THETA_TH, d_max=0.4)
+    with pytest.raises(ValueError, match="contact_modulus"):
+        quasistatic_breaks(lattice, 0.1, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.4, contact_modulus=-1.0)
 
 
 def test_run_file_is_read_by_the_analysis_and_pairs_with_a_dynamic_run(tmp_path):
@@ -172,6 +204,7 @@ def test_run_file_is_read_by_the_analysis_and_pairs_with_a_dynamic_run(tmp_path)
         assert f.attrs["mode"] == "quasistatic" and bool(f.attrs["complete"])
         recorded = json.loads(f.attrs["params_json"])
         assert recorded["adhesion"] == 0.5 and recorded["eps_th"] == params.eps_th and "rate" not in recorded
+        assert recorded["contact_modulus"] == params.contact_modulus
         strains = [f["realisations"][k]["breaks"]["strain"][()] for k in f["realisations"]]
     assert all(np.all(np.diff(s) >= 0) and s[0] > 0 for s in strains)
     analysis = analyze_run(path, n_boot=20)
@@ -195,3 +228,36 @@ def test_cli(tmp_path, capsys):
     assert main(["quasistatic", "--radius", "5", "--adhesion", "0", "-o", str(tmp_path / "bad.h5")]) == 2
     assert "adhesion" in capsys.readouterr().err
     assert main(["quasistatic", "--radius", "5", "--workers", "0", "-o", str(tmp_path / "bad.h5")]) == 2
+
+
+def test_an_interrupted_run_resumes_from_its_finished_realisations(tmp_path, monkeypatch):
+    import shrinkwarp.quasistatic as qs
+
+    params = Params(radius=5.0, samples=3, adhesion=0.5, d_max=0.3)
+    output = tmp_path / "qs.h5"
+    real_one, calls = qs._one, []
+
+    def failing(*args):
+        calls.append(args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_one(*args)
+
+    monkeypatch.setattr(qs, "_one", failing)
+    with pytest.raises(KeyboardInterrupt):
+        run_quasistatic(params, output, workers=1, progress=False)
+    assert not output.exists() and sorted(p.name for p in qs.parts_path(output).iterdir()) == ["00000.npz"]
+    # other parameters do not reuse it
+    with pytest.raises(ValueError, match="other parameters"):
+        run_quasistatic(Params(radius=5.0, samples=3, adhesion=0.6, d_max=0.3), output, workers=1, progress=False)
+    calls.clear()
+    monkeypatch.setattr(qs, "_one", lambda *args: calls.append(args) or real_one(*args))
+    run_quasistatic(params, output, workers=1, progress=False)
+    assert len(calls) == 2 and not qs.parts_path(output).exists()
+    fresh = run_quasistatic(params, tmp_path / "fresh.h5", workers=1, progress=False)
+    with h5py.File(output) as a, h5py.File(fresh) as b:
+        for k in b["realisations"]:
+            np.testing.assert_array_equal(a["realisations"][k]["breaks"]["beam"][()],
+                                          b["realisations"][k]["breaks"]["beam"][()])
+            np.testing.assert_array_equal(a["realisations"][k]["breaks"]["strain"][()],
+                                          b["realisations"][k]["breaks"]["strain"][()])
