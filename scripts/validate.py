@@ -124,14 +124,16 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
                                   ("delta", "delta", (0.3, 0.7, 1.0)))
         for value in values
     ]
-    # the contact of broken beams' faces switched off (the quasi-static solver has none)
-    out["contact"] = [middle, Case("a0p08_rate1e-05_contact0", base(0.08, rate=REFERENCE_RATE, contact_modulus=0.0),
-                                   middle.name)]
+    # the contact of broken faces switched off, against the reference rate with contact
+    def no_contact(a):
+        return Case(f"a{_adh(a)}_rate1e-05_contact0", base(a, rate=REFERENCE_RATE, contact_modulus=0.0), ref(a).name)
+
+    out["contact"] = [c for a in adhesions for c in (ref(a), no_contact(a))]
     # the limit of vanishing rate (shrinkwarp.quasistatic, CPU), against constant rate 1e-5: with
-    # the contact of broken faces (the model's) and without it (to pair with the contact study)
+    # the contact of broken faces (the model's), and without it against the dynamic run without it
     out["quasistatic"] = [Case(f"a{_adh(a)}_quasistatic", base(a, quasistatic=True), ref(a).name) for a in adhesions]
     out["quasistatic-contact0"] = [
-        Case(f"a{_adh(a)}_quasistatic_contact0", base(a, quasistatic=True, contact_modulus=0.0), ref(a).name)
+        Case(f"a{_adh(a)}_quasistatic_contact0", base(a, quasistatic=True, contact_modulus=0.0), no_contact(a).name)
         for a in adhesions]
     return out
 
@@ -160,6 +162,11 @@ def stale_reason(case: Case, args, summary: dict) -> str | None:
     if row is None:
         return "no line in summary.jsonl"
     differ = case_params(case, args).differences(row["params"])
+    if case.overrides.get("quasistatic"):
+        from shrinkwarp.quasistatic import SOLVER_VERSION
+
+        if row.get("solver_version") != SOLVER_VERSION:
+            differ["solver_version"] = (row.get("solver_version"), SOLVER_VERSION)
     return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in differ.items()) or None
 
 
@@ -206,7 +213,7 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
 
     from shrinkwarp.analysis.stats import analyze_run, write_stats
     from shrinkwarp.io import open_run
-    from shrinkwarp.quasistatic import run_quasistatic
+    from shrinkwarp.quasistatic import SOLVER_VERSION, run_quasistatic
 
     start = time.perf_counter()
     run_quasistatic(params, raw, workers=args.workers, progress=not args.quiet)
@@ -222,6 +229,7 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
         "case": case.name, "reference": case.reference, "overrides": case.overrides,
         "params": params.to_dict(), "device_name": "quasi-static (CPU)",
         "steps_mean": float(events.mean()), "steps_max": int(events.max()), "steps_are": "events",
+        "solver_version": SOLVER_VERSION,
         "final_damage_mean": float(damage.mean()), "final_strain_mean": float(strain.mean()),
         "solve_time": wall, "cell_steps_per_second": float("nan"),
         **_critical(stats),

@@ -42,7 +42,7 @@ from . import __version__
 from .io import RealisationResult, write_run
 from .params import Params
 from .preload import shrinkage_load
-from .run import build_lattices
+from .run import build_lattices, can_spawn_processes
 from .timestep import _beam_stiffness_blocks, stiffness_matrix
 
 __all__ = ["QUASISTATIC_PARAMS", "quasistatic_breaks", "run_quasistatic"]
@@ -50,6 +50,9 @@ __all__ = ["QUASISTATIC_PARAMS", "quasistatic_breaks", "run_quasistatic"]
 # break modes, as in the dynamic solver's log (shrinkwarp.kernels.step)
 BREAK_STRETCH = 1
 BREAK_BEND = 2
+
+# Bumped whenever a change can change a result: resumed parts and validate.py's summary carry it.
+SOLVER_VERSION = 3  # 1: no contact (commit 968d53b); 2: contact (45d8141); 3: root polish, gap floor
 
 # the parameters that mean something for the quasi-static limit (no rate, time step or damping)
 QUASISTATIC_PARAMS = ("radius", "samples", "seed", "first_sample", "delta", "adhesion", "eps_th", "theta_th",
@@ -148,7 +151,7 @@ class _Equilibrium:
         order = np.argsort(np.abs(vals), axis=1)[:, -2:]
         lam = np.take_along_axis(vals, order, axis=1)
         vec = np.take_along_axis(vecs, order[:, None, :], axis=2)
-        keep = np.abs(lam) > 1e-14 * np.abs(lam).max(initial=0.0)
+        keep = np.abs(lam) > 1e-14 * np.abs(lam).max(axis=1, keepdims=True)
         self.face_g[faces] = moments
         n = int(keep.sum())
         if self.m + n > self.capacity:
@@ -235,7 +238,9 @@ class _Equilibrium:
             q = np.concatenate([u1, phi1[:, None]], axis=1).ravel()[self.dofs[broken]]
             alpha = np.sum(self.face_a0[broken] * q, axis=1)
             beta = np.sum(self.face_a1[broken] * q, axis=1)
-            moments = self.contact_moments(alpha, beta, width)
+            # a gap at round-off level (two cells that nothing moves) is no contact
+            floor = 1e-12 * max(np.abs(alpha).max(initial=0.0), np.abs(alpha + beta * width).max(initial=0.0))
+            moments = self.contact_moments(alpha + floor, beta, width)
             changed = np.flatnonzero(np.any(np.abs(moments - self.face_g[broken]) > self.CONTACT_TOL * scale, axis=1))
             if not len(changed):
                 return u1, phi1
@@ -280,19 +285,26 @@ def _criterion(stretch, bend, eps, eps_th, theta_th):
 def _break_strains(stretch, bend, eps_th, theta_th):
     """Per beam, the strain e at which it meets the rule: (s e / ((1 - e) eps_th))^2 + b e / Theta_th = 1.
 
-    inf for a beam that no shrinkage below 1/2 breaks (compressed and unbent).
+    inf for a beam that no shrinkage below 1/2 breaks (compressed and unbent). A fixed point on
+    the 1 / (1 - e)^2 factor (it contracts by about e / (1 - e) per step, fast at the strains of
+    interest), then Newton steps on the left-hand side, which is increasing in e.
     """
     a0 = (stretch / eps_th) ** 2
     b = bend / theta_th
     eps = np.zeros_like(a0)
     with np.errstate(divide="ignore"):
-        for _ in range(60):  # fixed point on the 1 / (1 - e)^2 of the stretch term; contracts by ~2e
+        for _ in range(60):
             # 2 / (b + sqrt(b^2 + 4a)): the positive root of a e^2 + b e = 1, stable for a -> 0
             new = np.minimum(2.0 / (b + np.sqrt(b * b + 4.0 * a0 / (1.0 - eps) ** 2)), 0.5)
-            done = np.max(np.abs(new - eps)) <= 1e-15
+            done = np.max(np.abs(new - eps), initial=0.0) <= 1e-15
             eps = new
             if done:
                 break
+    for _ in range(4):
+        f = a0 * eps**2 / (1.0 - eps) ** 2 + b * eps - 1.0
+        slope = 2.0 * a0 * eps / (1.0 - eps) ** 3 + b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            eps = np.where(slope > 0, np.clip(eps - f / slope, 0.0, 0.5), eps)
     return np.where(eps < 0.5, eps, np.inf)
 
 
@@ -324,8 +336,10 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         raise ValueError(f"eps_th and theta_th must be > 0, got {eps_th}, {theta_th}")
     if not 0 < d_max <= 1:
         raise ValueError(f"d_max must be in (0, 1], got {d_max}")
-    if refactor_every < 0:
-        raise ValueError(f"refactor_every must be >= 0, got {refactor_every}")
+    if not 0 < eps_max <= 0.5:
+        raise ValueError(f"eps_max must be in (0, 0.5] for the quasi-static solver, got {eps_max}")
+    if isinstance(refactor_every, bool) or not isinstance(refactor_every, (int, np.integer)) or refactor_every < 0:
+        raise ValueError(f"refactor_every must be an integer >= 0, got {refactor_every!r}")
     if not contact_modulus >= 0:
         raise ValueError(f"contact_modulus must be >= 0, got {contact_modulus}")
     nb = lattice.num_beams
@@ -349,7 +363,7 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
             if not roots[top] <= eps_max:
                 stop = "eps_max"
                 break
-            eps = float(roots[top])
+            eps = max(eps, float(roots[top]))  # never below the current strain, whatever the round-off
             crit[top] = _criterion(stretch[live[top]], bend[live[top]], eps, eps_th, theta_th)
         b = int(live[top])
         beams.append(b)
@@ -428,6 +442,11 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
     """
     from tqdm.auto import tqdm
 
+    if params.compression_breaks or not params.breaking:
+        raise ValueError("the quasi-static solver breaks beams by stretching and bending only: "
+                         "compression_breaks and breaking=False are not supported")
+    if not params.eps_max <= 0.5:
+        raise ValueError(f"eps_max must be in (0, 0.5] for the quasi-static solver, got {params.eps_max}")
     start = time.perf_counter()
     lattices, seeds, _ = build_lattices(params, with_omega=False)
     params_dict = {k: v for k, v in params.to_dict().items() if k in QUASISTATIC_PARAMS}
@@ -437,7 +456,9 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
     todo = []
     for k, (lat, lat_seed) in enumerate(zip(lattices, seeds)):
         index = params.first_sample + k
-        tag = json.dumps({**params_dict, "lattice_seed": lat_seed, "refactor_every": refactor_every}, sort_keys=True)
+        tag = json.dumps({**{k: v for k, v in params_dict.items() if k not in ("samples", "first_sample")},
+                          "index": index, "lattice_seed": lat_seed, "refactor_every": refactor_every,
+                          "solver_version": SOLVER_VERSION}, sort_keys=True)
         part = folder / f"{index:05d}.npz"
         if part.is_file():
             outs[k] = _load_part(part, tag)
@@ -453,7 +474,7 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
         outs[k] = out
         bar.update()
 
-    if workers > 1 and len(todo) > 1:
+    if workers > 1 and len(todo) > 1 and can_spawn_processes():
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -463,8 +484,19 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
         try:
             with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
                 futures = {pool.submit(_one, *a): (k, index, tag) for k, index, tag, a in todo}
+                error = None
                 for fut in as_completed(futures):
-                    finished(*futures[fut], fut.result())
+                    if fut.cancelled():
+                        continue
+                    try:
+                        finished(*futures[fut], fut.result())
+                    except BaseException as exc:  # noqa: BLE001 - re-raised below; keep what the others finish
+                        if error is None:
+                            error = exc
+                            for other in futures:
+                                other.cancel()
+                if error is not None:
+                    raise error
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -524,6 +556,7 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
         "device": "cpu (numpy/scipy)",
         "wall_time": time.perf_counter() - start,
         "refactor_every": refactor_every,
+        "solver_version": SOLVER_VERSION,
         "lattice_seed_rule": "numpy SeedSequence([seed, index]).generate_state(1, uint32)[0]",
     }
     path = write_run(output, params=params_dict, attrs=attrs, realisations=results)

@@ -39,7 +39,7 @@ def _dense_reference(lat, d_s, n_breaks):
     l0 = lat.beam_rest_length
     n = r0 / l0[:, None]
     intact = np.ones(lat.num_beams, dtype=bool)
-    eps, beams, strains = 0.0, [], []
+    eps, beams, strains, values, modes = 0.0, [], [], [], []
     for _ in range(n_breaks):
         k = stiffness_matrix(lat, d_s, beam_mask=intact).toarray()
         # a cell without intact beams has no rotational stiffness: pin its rotation (no load acts on it)
@@ -70,8 +70,10 @@ def _dense_reference(lat, d_s, n_breaks):
             b = int(np.argmax(c))
         beams.append(b)
         strains.append(eps)
+        values.append(crit(eps)[b])
+        modes.append(1 if (s[b] * eps / ((1 - eps) * EPS_TH)) ** 2 >= bend[b] * eps / THETA_TH else 2)
         intact[b] = False
-    return np.array(beams), np.array(strains)
+    return np.array(beams), np.array(strains), np.array(values), np.array(modes)
 
 
 def test_break_sequence_matches_a_dense_reference(lattice):
@@ -80,9 +82,11 @@ def test_break_sequence_matches_a_dense_reference(lattice):
                              contact_modulus=0.0)
     n = len(out["beam"])
     assert n == int(np.ceil(0.25 * lattice.num_beams)) and out["stop_reason"] == "d_max"
-    beams, strains = _dense_reference(lattice, d_s, n)
+    beams, strains, values, modes = _dense_reference(lattice, d_s, n)
     np.testing.assert_array_equal(out["beam"], beams)
     np.testing.assert_allclose(out["strain"], strains, rtol=1e-9)
+    np.testing.assert_allclose(out["value"], values, rtol=1e-8)
+    np.testing.assert_array_equal(out["mode"], modes)
     # the rule has avalanches: several breaks at one strain, and the strain never goes down
     assert np.all(np.diff(out["strain"]) >= 0)
     assert len(np.unique(out["strain"])) < n
@@ -115,23 +119,29 @@ def test_each_event_obeys_the_rule(lattice):
     assert out["strain"][0] == pytest.approx(first_break_strain(lattice, u1, phi1, eps_th=EPS_TH, theta_th=THETA_TH),
                                              rel=1e-9)
     assert np.all(out["value"] >= 1 - 1e-9)  # every beam broke at or above the threshold
-    # final state: the equilibrium of the surviving beams, and none of them meets the rule
-    intact = out["intact"]
-    assert intact.sum() == lattice.num_beams - len(out["beam"])
-    u1, phi1 = unit_shrinkage_response(lattice, d_s, beam_mask=intact)
+    # the final state is the equilibrium of the surviving beams
+    assert out["intact"].sum() == lattice.num_beams - len(out["beam"])
+    u1, phi1 = unit_shrinkage_response(lattice, d_s, beam_mask=out["intact"])
     eps = out["final_strain"]
     np.testing.assert_allclose(out["displacement"], eps * u1, atol=1e-9 * np.abs(eps * u1).max())
+    # run on with the strain capped just above the final one: the avalanche cut by d_max goes on,
+    # then the run stops where the strain would have to rise ...
     out2 = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=1.0, eps_max=eps * (1 + 1e-12),
                               contact_modulus=0.0)
-    # run on with the strain capped just above the final one: the next breaks come only above it
-    assert len(out2["beam"]) >= len(out["beam"])
-    assert out2["stop_reason"] == "eps_max"
+    assert out2["stop_reason"] == "eps_max" and len(out2["beam"]) >= len(out["beam"])
     np.testing.assert_array_equal(out2["beam"][: len(out["beam"])], out["beam"])
-    # where the strain would have to rise, no surviving beam meets the rule
+    # ... where no surviving beam meets the rule, and every broken one did at its own break
     u1, phi1 = unit_shrinkage_response(lattice, d_s, beam_mask=out2["intact"])
-    rest = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=1.0,
-                              eps_max=out2["final_strain"] * (1 - 1e-9), contact_modulus=0.0)
-    assert len(rest["beam"]) < len(out2["beam"])
+    cells = lattice.beam_cells
+    r0 = lattice.cell_centroid[cells[:, 1]] - lattice.cell_centroid[cells[:, 0]]
+    l0 = lattice.beam_rest_length
+    du = u1[cells[:, 1]] - u1[cells[:, 0]]
+    s = np.maximum(1 + np.sum(r0 / l0[:, None] * du, axis=1) / l0, 0)
+    psi = (r0[:, 0] * du[:, 1] - r0[:, 1] * du[:, 0]) / l0**2
+    bend = np.maximum(np.abs(phi1[cells[:, 0]] - psi), np.abs(phi1[cells[:, 1]] - psi))
+    e = out2["final_strain"]
+    crit = (s * e / ((1 - e) * EPS_TH)) ** 2 + bend * e / THETA_TH
+    assert crit[out2["intact"]].max() < 1
 
 
 @pytest.mark.parametrize("contact", [0.0, 1.0])
@@ -195,6 +205,16 @@ def test_bad_input_is_refused(lattice):
         quasistatic_breaks(lattice, 0.1, eps_th=-1.0, theta_th=THETA_TH, d_max=0.4)
     with pytest.raises(ValueError, match="contact_modulus"):
         quasistatic_breaks(lattice, 0.1, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.4, contact_modulus=-1.0)
+    with pytest.raises(ValueError, match="eps_max"):
+        quasistatic_breaks(lattice, 0.1, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.4, eps_max=0.7)
+    with pytest.raises(ValueError, match="eps_max"):
+        quasistatic_breaks(lattice, 0.1, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.4, eps_max=float("nan"))
+    with pytest.raises(ValueError, match="refactor_every"):
+        quasistatic_breaks(lattice, 0.1, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.4, refactor_every=2.5)
+    for bad in (Params(radius=5.0, compression_breaks=True), Params(radius=5.0, breaking=False),
+                Params(radius=5.0, eps_max=0.7)):
+        with pytest.raises(ValueError, match="quasi-static solver"):
+            run_quasistatic(bad, "unused.h5", progress=False)
 
 
 def test_run_file_is_read_by_the_analysis_and_pairs_with_a_dynamic_run(tmp_path):
