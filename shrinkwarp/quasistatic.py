@@ -327,8 +327,10 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
 
     Returns:
         dict with ``beam``, ``strain``, ``value``, ``mode`` (one row per break in order),
-        ``stop_reason`` ("d_max" or "eps_max"), ``final_strain``, ``displacement`` (N, 2) and
-        ``rotation`` (N,) of the final equilibrium, ``intact`` (N_B,), ``refactorisations``.
+        ``stop_reason`` ("d_max" or "eps_max"), ``final_strain`` (the strain of the last break,
+        also when the run stops on eps_max), ``displacement`` (N, 2) and ``rotation`` (N,) of the
+        final equilibrium, ``intact`` (N_B,), ``refactorisations``, ``contact_iterations`` (Newton
+        steps) and ``contact_faces`` (faces in contact at the end).
     """
     if not substrate_stiffness > 0:
         raise ValueError(f"substrate_stiffness must be > 0 for the quasi-static solver, got {substrate_stiffness}")
