@@ -18,9 +18,11 @@ sheds its load by static redistribution only, which is the limit s -> 0 of an ov
 dynamic run. The faces of broken beams repel where they press on each other, as in the dynamic
 model (for small motions its overlap force is a compression-only layer along the shared edge;
 ``contact_modulus`` 0 switches it off); the problem stays homogeneous in eps, so each event solves
-one contact problem at unit strain by Newton steps on the parts of the faces in contact. Each re-solve uses the Woodbury identity on a sparse LU factorisation of a recent
-stiffness matrix (a broken beam removes a block of rank 3), refactorised every
-``refactor_every`` breaks, so an event costs one triangular solve with three right-hand sides.
+one contact problem at unit strain by Newton steps on the parts of the faces in contact. Each
+re-solve uses the Woodbury identity on a sparse LU factorisation of a recent stiffness matrix (a
+broken beam removes a block of rank 3, a face's contact adds one of rank 2), refactorised every
+``refactor_every`` breaks or when the columns run out: a break costs one triangular solve with
+three right-hand sides, each Newton step of the contact one more.
 
 The run file has the layout of a simulation run (mode "quasistatic"): every analysis reads it
 unchanged. A break's ``step`` is its event number, ``strain`` the shrinkage at which it broke,
@@ -45,7 +47,7 @@ from .preload import shrinkage_load
 from .run import build_lattices, can_spawn_processes
 from .timestep import _beam_stiffness_blocks, stiffness_matrix
 
-__all__ = ["QUASISTATIC_PARAMS", "quasistatic_breaks", "run_quasistatic"]
+__all__ = ["QUASISTATIC_PARAMS", "SOLVER_VERSION", "parts_path", "quasistatic_breaks", "run_quasistatic"]
 
 # break modes, as in the dynamic solver's log (shrinkwarp.kernels.step)
 BREAK_STRETCH = 1
