@@ -67,6 +67,17 @@ class RealisationResult:
     final: dict
 
 
+def no_snapshots(num_cells: int, num_beams: int) -> dict:
+    """The ``snapshots`` of a run that took none (percolation, quasi-static): empty arrays of the right shapes."""
+    return {
+        "damage": np.zeros(0),
+        "step": np.zeros(0, dtype=np.int64),
+        "displacement": np.zeros((0, num_cells, 2)),
+        "rotation": np.zeros((0, num_cells)),
+        "intact": np.zeros((0, num_beams), dtype=bool),
+    }
+
+
 def _attr_value(value):
     if value is None:
         return "auto"

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from . import __version__
-from .io import RealisationResult, write_run
+from .io import RealisationResult, no_snapshots, write_run
 from .params import Params
 from .run import build_lattices
 
@@ -62,13 +62,7 @@ def run_percolation(params: Params, output, *, progress: bool = True):
                     "value": nan,
                     "mode": np.zeros(n, dtype=np.int8),
                 },
-                snapshots={
-                    "damage": np.zeros(0),
-                    "step": np.zeros(0, dtype=np.int64),
-                    "displacement": np.zeros((0, lat.num_cells, 2)),
-                    "rotation": np.zeros((0, lat.num_cells)),
-                    "intact": np.zeros((0, nb), dtype=bool),
-                },
+                snapshots=no_snapshots(lat.num_cells, nb),
                 final={"displacement": np.zeros((lat.num_cells, 2)), "rotation": np.zeros(lat.num_cells), "intact": intact},
             )
         )

@@ -14,7 +14,7 @@ import numpy as np
 
 from .timestep import stiffness_matrix
 
-__all__ = ["shrinkage_load", "unit_shrinkage_response", "first_break_strain", "preload_state"]
+__all__ = ["shrinkage_load", "unit_shrinkage_response", "beam_geometry", "beam_terms", "first_break_strain", "preload_state"]
 
 
 def _beam_vectors(lattice):
@@ -61,17 +61,31 @@ def unit_shrinkage_response(lattice, substrate_stiffness: float, *, beam_mask=No
     return solution[:, :2], solution[:, 2]
 
 
+def beam_geometry(lattice):
+    """Per-beam constants of :func:`beam_terms`: cells, unit vector, r0 / l0^2, 1 / l0."""
+    cells = lattice.beam_cells
+    r0 = lattice.cell_centroid[cells[:, 1]] - lattice.cell_centroid[cells[:, 0]]
+    l0 = lattice.beam_rest_length
+    return cells, r0 / l0[:, None], r0 / l0[:, None] ** 2, 1.0 / l0
+
+
+def beam_terms(geometry, u1, phi1):
+    """Per beam: stretch factor s (eps_beam = s eps / (1 - eps)) and bending angle per unit strain."""
+    cells, n, r0_l2, inv_l0 = geometry
+    du = u1[cells[:, 1]] - u1[cells[:, 0]]
+    stretch = np.maximum(1.0 + (n[:, 0] * du[:, 0] + n[:, 1] * du[:, 1]) * inv_l0, 0.0)
+    psi = r0_l2[:, 0] * du[:, 1] - r0_l2[:, 1] * du[:, 0]
+    bend = np.maximum(np.abs(phi1[cells[:, 0]] - psi), np.abs(phi1[cells[:, 1]] - psi))
+    return stretch, bend
+
+
 def first_break_strain(lattice, u1, phi1, *, eps_th: float, theta_th: float) -> float:
     """Smallest shrinkage strain at which a beam of the linear response meets the breaking rule.
 
     Per beam the stretch term is (s eps / (1 - eps) / eps_th)^2 with s = 1 + n.du_1 / l0 and the
     bending term |Theta_1| eps / theta_th; the root is refined for the 1 / (1 - eps) factor.
     """
-    cells, r0, l0, n = _beam_vectors(lattice)
-    du = u1[cells[:, 1]] - u1[cells[:, 0]]
-    stretch = np.maximum(1.0 + np.sum(n * du, axis=1) / l0, 0.0)
-    psi = (r0[:, 0] * du[:, 1] - r0[:, 1] * du[:, 0]) / l0**2
-    bend = np.maximum(np.abs(phi1[cells[:, 0]] - psi), np.abs(phi1[cells[:, 1]] - psi))
+    stretch, bend = beam_terms(beam_geometry(lattice), u1, phi1)
     eps = 0.0
     for _ in range(20):  # fixed point on the 1/(1 - eps) of the stretch term
         a = (stretch / ((1.0 - eps) * eps_th)) ** 2

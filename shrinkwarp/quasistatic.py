@@ -41,9 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .io import RealisationResult, write_run
+from .io import RealisationResult, no_snapshots, write_run
 from .params import Params
-from .preload import shrinkage_load
+from .preload import beam_geometry, beam_terms, shrinkage_load
 from .run import build_lattices, can_spawn_processes
 from .timestep import _beam_stiffness_blocks, stiffness_matrix
 
@@ -263,23 +263,6 @@ class _Equilibrium:
         return u[:, :2], u[:, 2]
 
 
-def _beam_geometry(lattice):
-    cells = lattice.beam_cells
-    r0 = lattice.cell_centroid[cells[:, 1]] - lattice.cell_centroid[cells[:, 0]]
-    l0 = lattice.beam_rest_length
-    return cells, r0 / l0[:, None], r0 / l0[:, None] ** 2, 1.0 / l0
-
-
-def _beam_terms(geometry, u1, phi1):
-    """Per beam: stretch factor s (eps_beam = s eps / (1 - eps)) and bending angle per unit strain."""
-    cells, n, r0_l2, inv_l0 = geometry
-    du = u1[cells[:, 1]] - u1[cells[:, 0]]
-    stretch = np.maximum(1.0 + (n[:, 0] * du[:, 0] + n[:, 1] * du[:, 1]) * inv_l0, 0.0)
-    psi = r0_l2[:, 0] * du[:, 1] - r0_l2[:, 1] * du[:, 0]
-    bend = np.maximum(np.abs(phi1[cells[:, 0]] - psi), np.abs(phi1[cells[:, 1]] - psi))
-    return stretch, bend
-
-
 def _criterion(stretch, bend, eps, eps_th, theta_th):
     return (stretch * eps / ((1.0 - eps) * eps_th)) ** 2 + bend * eps / theta_th
 
@@ -354,10 +337,10 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
     beams, strains, values, modes = [], [], [], []
     eps = 0.0
     stop = "d_max"
-    geometry = _beam_geometry(lattice)
+    geometry = beam_geometry(lattice)
     u1, phi1 = eq.response()
     while len(beams) < target:
-        stretch, bend = _beam_terms(geometry, u1, phi1)
+        stretch, bend = beam_terms(geometry, u1, phi1)
         live = np.flatnonzero(intact)
         crit = _criterion(stretch[live], bend[live], eps, eps_th, theta_th) if eps > 0 else np.zeros(len(live))
         top = int(np.argmax(crit))  # argmax takes the first, i.e. the lowest beam index, among ties
@@ -544,13 +527,7 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
                     "value": out["value"],
                     "mode": out["mode"],
                 },
-                snapshots={
-                    "damage": np.zeros(0),
-                    "step": np.zeros(0, dtype=np.int64),
-                    "displacement": np.zeros((0, lat.num_cells, 2)),
-                    "rotation": np.zeros((0, lat.num_cells)),
-                    "intact": np.zeros((0, nb), dtype=bool),
-                },
+                snapshots=no_snapshots(lat.num_cells, nb),
                 final={"displacement": out["displacement"], "rotation": out["rotation"], "intact": out["intact"]},
             )
         )
