@@ -5,6 +5,7 @@ import numpy as np
 from shrinkwarp.lattice import build_lattice
 from shrinkwarp.model import build_model
 from shrinkwarp.params import Params
+from shrinkwarp.quasistatic import _one as _quasistatic_one
 from shrinkwarp.solver import Solver
 
 
@@ -40,3 +41,18 @@ def strain_at(solver, load_step):
     """Shrinkage strain of sample 0 after ``load_step`` loading steps."""
     info = solver.model.samples[0]
     return solver.model.params.rate * info.dt * load_step
+
+
+def quasistatic_one_failing_once(*args):
+    """``shrinkwarp.quasistatic._one`` that raises in the first call of any process (a flag file).
+
+    For the worker-failure test: picklable by reference, so a process pool can run it; the file
+    named by ``SW_TEST_FAIL_FLAG`` is created atomically by the call that fails.
+    """
+    import os
+
+    try:
+        os.close(os.open(os.environ["SW_TEST_FAIL_FLAG"], os.O_CREAT | os.O_EXCL))
+    except FileExistsError:
+        return _quasistatic_one(*args)
+    raise RuntimeError("injected failure of one realisation")

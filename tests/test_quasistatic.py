@@ -5,7 +5,7 @@ import json
 import h5py
 import numpy as np
 import pytest
-from helpers import make_solver, set_state
+from helpers import make_solver, quasistatic_one_failing_once, set_state
 
 from shrinkwarp.analysis.compare import same_realisations
 from shrinkwarp.analysis.stats import analyze_run
@@ -281,3 +281,26 @@ def test_an_interrupted_run_resumes_from_its_finished_realisations(tmp_path, mon
                                           b["realisations"][k]["breaks"]["beam"][()])
             np.testing.assert_array_equal(a["realisations"][k]["breaks"]["strain"][()],
                                           b["realisations"][k]["breaks"]["strain"][()])
+
+
+def test_a_failed_worker_keeps_what_the_others_finished(tmp_path, monkeypatch):
+    import shrinkwarp.quasistatic as qs
+
+    params = Params(radius=5.0, samples=4, adhesion=0.5, d_max=0.3)
+    output = tmp_path / "qs.h5"
+    monkeypatch.setenv("SW_TEST_FAIL_FLAG", str(tmp_path / "failed"))
+    monkeypatch.setattr(qs, "_one", quasistatic_one_failing_once)
+    with pytest.raises(RuntimeError, match="injected failure"):
+        run_quasistatic(params, output, workers=2, progress=False)
+    # the other worker's realisation (and any it began before the failure was seen) is kept
+    kept = sorted(p.name for p in qs.parts_path(output).iterdir())
+    assert not output.exists() and 1 <= len(kept) <= 3 and not any(".tmp" in name for name in kept)
+    # the flag stays, so the rerun (two workers again) computes only what is missing
+    run_quasistatic(params, output, workers=2, progress=False)
+    monkeypatch.undo()
+    fresh = run_quasistatic(params, tmp_path / "fresh.h5", workers=1, progress=False)
+    with h5py.File(output) as a, h5py.File(fresh) as b:
+        assert sorted(a["realisations"]) == sorted(b["realisations"])
+        for k in b["realisations"]:
+            np.testing.assert_array_equal(a["realisations"][k]["breaks"]["beam"][()],
+                                          b["realisations"][k]["breaks"]["beam"][()])
