@@ -47,12 +47,15 @@ def quasistatic_one_failing_once(*args):
     """``shrinkwarp.quasistatic._one`` that raises in the first call of any process (a flag file).
 
     For the worker-failure test: picklable by reference, so a process pool can run it; the file
-    named by ``SW_TEST_FAIL_FLAG`` is created atomically by the call that fails.
+    named by ``SW_TEST_FAIL_FLAG`` is created atomically by the call that fails, and every call
+    that computes a realisation appends a line to the file named by ``SW_TEST_CALL_LOG``.
     """
     import os
 
     try:
         os.close(os.open(os.environ["SW_TEST_FAIL_FLAG"], os.O_CREAT | os.O_EXCL))
     except FileExistsError:
+        with open(os.environ["SW_TEST_CALL_LOG"], "a") as log:
+            log.write(f"{os.getpid()}\n")
         return _quasistatic_one(*args)
     raise RuntimeError("injected failure of one realisation")

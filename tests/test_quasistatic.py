@@ -289,14 +289,18 @@ def test_a_failed_worker_keeps_what_the_others_finished(tmp_path, monkeypatch):
     params = Params(radius=5.0, samples=4, adhesion=0.5, d_max=0.3)
     output = tmp_path / "qs.h5"
     monkeypatch.setenv("SW_TEST_FAIL_FLAG", str(tmp_path / "failed"))
+    calls = tmp_path / "calls.txt"
+    monkeypatch.setenv("SW_TEST_CALL_LOG", str(calls))
     monkeypatch.setattr(qs, "_one", quasistatic_one_failing_once)
     with pytest.raises(RuntimeError, match="injected failure"):
         run_quasistatic(params, output, workers=2, progress=False)
     # the other worker's realisation (and any it began before the failure was seen) is kept
     kept = sorted(p.name for p in qs.parts_path(output).iterdir())
     assert not output.exists() and 1 <= len(kept) <= 3 and not any(".tmp" in name for name in kept)
-    # the flag stays, so the rerun (two workers again) computes only what is missing
+    # the flag stays, so the rerun (two workers again) succeeds and computes only what is missing
+    calls.unlink(missing_ok=True)
     run_quasistatic(params, output, workers=2, progress=False)
+    assert len(calls.read_text().split()) == params.samples - len(kept)
     monkeypatch.undo()
     fresh = run_quasistatic(params, tmp_path / "fresh.h5", workers=1, progress=False)
     with h5py.File(output) as a, h5py.File(fresh) as b:
