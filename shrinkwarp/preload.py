@@ -63,10 +63,8 @@ def unit_shrinkage_response(lattice, substrate_stiffness: float, *, beam_mask=No
 
 def beam_geometry(lattice):
     """Per-beam constants of :func:`beam_terms`: cells, unit vector, r0 / l0^2, 1 / l0."""
-    cells = lattice.beam_cells
-    r0 = lattice.cell_centroid[cells[:, 1]] - lattice.cell_centroid[cells[:, 0]]
-    l0 = lattice.beam_rest_length
-    return cells, r0 / l0[:, None], r0 / l0[:, None] ** 2, 1.0 / l0
+    cells, r0, l0, n = _beam_vectors(lattice)
+    return cells, n, r0 / l0[:, None] ** 2, 1.0 / l0
 
 
 def beam_terms(geometry, u1, phi1):

@@ -263,6 +263,12 @@ class _Equilibrium:
         return u[:, :2], u[:, 2]
 
 
+def _check_eps_max(eps_max):
+    """The break strains are roots below 1/2 (the 1 / (1 - eps) of the stretch term)."""
+    if not 0 < eps_max <= 0.5:
+        raise ValueError(f"eps_max must be in (0, 0.5] for the quasi-static solver, got {eps_max}")
+
+
 def _criterion(stretch, bend, eps, eps_th, theta_th):
     return (stretch * eps / ((1.0 - eps) * eps_th)) ** 2 + bend * eps / theta_th
 
@@ -323,8 +329,7 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         raise ValueError(f"eps_th and theta_th must be > 0, got {eps_th}, {theta_th}")
     if not 0 < d_max <= 1:
         raise ValueError(f"d_max must be in (0, 1], got {d_max}")
-    if not 0 < eps_max <= 0.5:
-        raise ValueError(f"eps_max must be in (0, 0.5] for the quasi-static solver, got {eps_max}")
+    _check_eps_max(eps_max)
     if isinstance(refactor_every, bool) or not isinstance(refactor_every, (int, np.integer)) or refactor_every < 0:
         raise ValueError(f"refactor_every must be an integer >= 0, got {refactor_every!r}")
     if not contact_modulus >= 0:
@@ -432,8 +437,7 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
     if params.compression_breaks or not params.breaking:
         raise ValueError("the quasi-static solver breaks beams by stretching and bending only: "
                          "compression_breaks and breaking=False are not supported")
-    if not params.eps_max <= 0.5:
-        raise ValueError(f"eps_max must be in (0, 0.5] for the quasi-static solver, got {params.eps_max}")
+    _check_eps_max(params.eps_max)  # before any lattice is built or worker started
     start = time.perf_counter()
     lattices, seeds, _ = build_lattices(params, with_omega=False)
     params_dict = {k: v for k, v in params.to_dict().items() if k in QUASISTATIC_PARAMS}

@@ -32,12 +32,20 @@ def _d_s(lat, adhesion=0.08):
     return adhesion * float(lat.mean_beam_stiffness)
 
 
-def _dense_reference(lat, d_s, n_breaks):
-    """The same event rule, written directly: a dense solve of K(mask) u = -g(mask) after every break."""
+def _rule_terms(lat, u, phi):
+    """Per beam, written directly from MODEL.md: stretch factor s and bending angle of a unit response."""
     cells = lat.beam_cells
     r0 = lat.cell_centroid[cells[:, 1]] - lat.cell_centroid[cells[:, 0]]
     l0 = lat.beam_rest_length
-    n = r0 / l0[:, None]
+    du = u[cells[:, 1]] - u[cells[:, 0]]
+    s = np.maximum(1 + np.sum(r0 / l0[:, None] * du, axis=1) / l0, 0)
+    psi = (r0[:, 0] * du[:, 1] - r0[:, 1] * du[:, 0]) / l0**2
+    return s, np.maximum(np.abs(phi[cells[:, 0]] - psi), np.abs(phi[cells[:, 1]] - psi))
+
+
+def _dense_reference(lat, d_s, n_breaks):
+    """The same event rule, written directly: a dense solve of K(mask) u = -g(mask) after every break."""
+    cells = lat.beam_cells
     intact = np.ones(lat.num_beams, dtype=bool)
     eps, beams, strains, values, modes = 0.0, [], [], [], []
     for _ in range(n_breaks):
@@ -46,10 +54,7 @@ def _dense_reference(lat, d_s, n_breaks):
         free = np.bincount(cells[intact].ravel(), minlength=lat.num_cells) == 0
         k[3 * np.flatnonzero(free) + 2, 3 * np.flatnonzero(free) + 2] = 1.0
         u = np.linalg.solve(k, -shrinkage_load(lat, beam_mask=intact).ravel()).reshape(-1, 3)
-        du = u[cells[:, 1], :2] - u[cells[:, 0], :2]
-        s = np.maximum(1 + np.sum(n * du, axis=1) / l0, 0)
-        psi = (r0[:, 0] * du[:, 1] - r0[:, 1] * du[:, 0]) / l0**2
-        bend = np.maximum(np.abs(u[cells[:, 0], 2] - psi), np.abs(u[cells[:, 1], 2] - psi))
+        s, bend = _rule_terms(lat, u[:, :2], u[:, 2])
 
         def crit(e, s=s, bend=bend):
             return (s * e / ((1 - e) * EPS_TH)) ** 2 + bend * e / THETA_TH
@@ -131,14 +136,7 @@ def test_each_event_obeys_the_rule(lattice):
     assert out2["stop_reason"] == "eps_max" and len(out2["beam"]) >= len(out["beam"])
     np.testing.assert_array_equal(out2["beam"][: len(out["beam"])], out["beam"])
     # ... where no surviving beam meets the rule, and every broken one did at its own break
-    u1, phi1 = unit_shrinkage_response(lattice, d_s, beam_mask=out2["intact"])
-    cells = lattice.beam_cells
-    r0 = lattice.cell_centroid[cells[:, 1]] - lattice.cell_centroid[cells[:, 0]]
-    l0 = lattice.beam_rest_length
-    du = u1[cells[:, 1]] - u1[cells[:, 0]]
-    s = np.maximum(1 + np.sum(r0 / l0[:, None] * du, axis=1) / l0, 0)
-    psi = (r0[:, 0] * du[:, 1] - r0[:, 1] * du[:, 0]) / l0**2
-    bend = np.maximum(np.abs(phi1[cells[:, 0]] - psi), np.abs(phi1[cells[:, 1]] - psi))
+    s, bend = _rule_terms(lattice, *unit_shrinkage_response(lattice, d_s, beam_mask=out2["intact"]))
     e = out2["final_strain"]
     crit = (s * e / ((1 - e) * EPS_TH)) ** 2 + bend * e / THETA_TH
     assert crit[out2["intact"]].max() < 1
