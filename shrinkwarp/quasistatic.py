@@ -18,7 +18,8 @@ sheds its load by static redistribution only, which is the limit s -> 0 of an ov
 dynamic run. The faces of broken beams repel where they press on each other, as in the dynamic
 model (for small motions its overlap force is a compression-only layer along the shared edge;
 ``contact_modulus`` 0 switches it off); the problem stays homogeneous in eps, so each event solves
-one contact problem at unit strain by Newton steps on the parts of the faces in contact. Each
+one contact problem at unit strain by Newton steps on the parts of the faces in contact (from
+the 21st step on shortened by a line search on the energy, which cannot cycle). Each
 re-solve uses the Woodbury identity on a sparse LU factorisation of a recent stiffness matrix (a
 broken beam removes a block of rank 3, a face's contact adds one of rank 2), refactorised every
 ``refactor_every`` breaks or when the columns run out: a break costs one triangular solve with
@@ -55,6 +56,8 @@ BREAK_BEND = 2
 
 # Bumped whenever a change can change a result: resumed parts and validate.py's summary carry it.
 SOLVER_VERSION = 3  # 1: no contact (commit 968d53b); 2: contact (45d8141); 3: root polish, gap floor
+# (the contact Newton's line search and step test came later without a bump: they find the same
+# equilibria, to round-off, and change nothing in an event that converged in 20 Newton steps)
 
 # the parameters that mean something for the quasi-static limit (no rate, time step or damping)
 QUASISTATIC_PARAMS = ("radius", "samples", "seed", "first_sample", "delta", "adhesion", "eps_th", "theta_th",
@@ -76,6 +79,11 @@ class _Equilibrium:
     # Newton on the contact stops when no face's contact part moves by more than this fraction of
     # the face (its moments relative to w, w^2, w^3): far below what decides the break order
     CONTACT_TOL = 1e-9
+    # full Newton steps on the contact before each step is shortened to the energy's minimum along it
+    PLAIN_NEWTON_STEPS = 20
+    # ... and it stops once a step moves no dof by more than this fraction of the largest (the
+    # contact part of a face whose gap is near zero along its whole length can flip at round-off)
+    STEP_TOL = 1e-10
 
     def __init__(self, lattice, substrate_stiffness: float, refactor_every: int, contact_modulus: float = 0.0):
         self.lattice = lattice
@@ -100,6 +108,7 @@ class _Equilibrium:
         self.load_coeff = np.einsum("blk,bk->bl", np.linalg.pinv(self.factors), load)
         self.refactorisations = 0
         self.contact_iterations = 0
+        self.damped_steps = 0  # Newton steps that the line search shortened
 
     def _faces(self, lat):
         """The shared edge of every beam as a contact face once the beam is broken.
@@ -226,30 +235,101 @@ class _Equilibrium:
     def equilibrium(self, mask, max_iterations: int = 200) -> tuple[np.ndarray, np.ndarray]:
         """(u_1, phi_1) with the contact of the broken beams' faces (Newton on the contact parts).
 
-        The energy is piecewise quadratic and its gradient continuous (the contact stiffness
-        vanishes where a face's part in contact ends), so solving with the contact parts of the
-        last solution is a Newton step; it stops when no face's contact part changes.
+        The energy is piecewise quadratic, convex and its gradient continuous (the contact
+        stiffness vanishes where a face's part in contact ends), so solving with the contact parts
+        of the last iterate is a Newton step; it stops when the solution's contact parts are those
+        it was solved with. After ``PLAIN_NEWTON_STEPS`` full steps (a plain Newton iteration can
+        cycle between contact sets) each step goes only as far as the energy falls along it (an
+        exact line search), which converges from any start.
         """
         u1, phi1 = self.response()
         if self.contact == 0:
             return u1, phi1
         broken = np.flatnonzero(~mask)
-        width = self.face_width[broken]
-        scale = np.stack([width, width**2, width**3], axis=1)
-        for _ in range(max_iterations):
-            q = np.concatenate([u1, phi1[:, None]], axis=1).ravel()[self.dofs[broken]]
-            alpha = np.sum(self.face_a0[broken] * q, axis=1)
-            beta = np.sum(self.face_a1[broken] * q, axis=1)
-            # a gap at round-off level (two cells that nothing moves) is no contact
-            floor = 1e-12 * max(np.abs(alpha).max(initial=0.0), np.abs(alpha + beta * width).max(initial=0.0))
-            moments = self.contact_moments(alpha + floor, beta, width)
-            changed = np.flatnonzero(np.any(np.abs(moments - self.face_g[broken]) > self.CONTACT_TOL * scale, axis=1))
+        x = self._dofs_vector(u1, phi1)
+        last = None  # the iterate whose contact parts the operator holds (None: the last event's)
+        energy = None
+        for step in range(max_iterations):
+            moments, changed = self._contact_parts(broken, x)
             if not len(changed):
                 return u1, phi1
             self.contact_iterations += 1
-            self.set_contacts(broken[changed], moments[changed], mask)
+            if step >= self.PLAIN_NEWTON_STEPS and last is not None:
+                step_size = np.abs(x - last).max()
+                if step_size <= self.STEP_TOL * np.abs(x).max():
+                    return u1, phi1  # the contact parts flip at round-off level
+                if energy is None:
+                    energy = self._energy_terms(mask)
+                t = self._line_search(energy, broken, last, x - last)
+                if t == 0.0:  # no descent along the Newton step: round-off again
+                    return u1, phi1
+                if t < 1.0:
+                    self.damped_steps += 1
+                    x = last + t * (x - last)
+                    moments, changed = self._contact_parts(broken, x)
+            last = x
+            if len(changed):
+                self.set_contacts(broken[changed], moments[changed], mask)
             u1, phi1 = self.response()
+            x = self._dofs_vector(u1, phi1)
         raise RuntimeError(f"contact of the broken faces did not converge in {max_iterations} Newton steps")
+
+    @staticmethod
+    def _dofs_vector(u1, phi1):
+        return np.concatenate([u1, phi1[:, None]], axis=1).ravel()
+
+    def _contact_parts(self, broken, x):
+        """Moments of the parts of the broken faces in contact at ``x``, and the faces whose parts
+        differ from the operator's."""
+        q = x[self.dofs[broken]]
+        width = self.face_width[broken]
+        alpha = np.sum(self.face_a0[broken] * q, axis=1)
+        beta = np.sum(self.face_a1[broken] * q, axis=1)
+        # a gap at round-off level (two cells that nothing moves) is no contact
+        floor = 1e-12 * max(np.abs(alpha).max(initial=0.0), np.abs(alpha + beta * width).max(initial=0.0))
+        moments = self.contact_moments(alpha + floor, beta, width)
+        scale = np.stack([width, width**2, width**3], axis=1)
+        changed = np.flatnonzero(np.any(np.abs(moments - self.face_g[broken]) > self.CONTACT_TOL * scale, axis=1))
+        return moments, changed
+
+    def _energy_terms(self, mask):
+        """(K, g): the energy without contact is x.K.x / 2 + g.x (beams of ``mask``, substrate, pins)."""
+        from scipy import sparse
+
+        lat = self.lattice
+        spin = np.zeros(3 * lat.num_cells)
+        spin[2::3] = np.where(self.degree == 0, self.spring, 0.0)
+        k = (stiffness_matrix(lat, self.d_s, beam_mask=mask) + sparse.diags(spin)).tocsr()
+        return k, shrinkage_load(lat, beam_mask=mask).ravel()
+
+    def _line_search(self, energy, broken, x, d, iterations: int = 60) -> float:
+        """The t in (0, 1] that minimises the energy on x + t d (its slope is increasing in t)."""
+        k, g = energy
+        kx_g, kd = k @ x + g, k @ d
+        base, curve = float(d @ kx_g), float(d @ kd)
+        a0, a1, width, fk = self.face_a0[broken], self.face_a1[broken], self.face_width[broken], self.face_k[broken]
+        qx, qd = x[self.dofs[broken]], d[self.dofs[broken]]
+        ax, bx = np.sum(a0 * qx, axis=1), np.sum(a1 * qx, axis=1)
+        ad, bd = np.sum(a0 * qd, axis=1), np.sum(a1 * qd, axis=1)
+
+        def slope(t):
+            alpha, beta = ax + t * ad, bx + t * bd
+            m = self.contact_moments(alpha, beta, width)
+            contact = fk * (alpha * ad * m[:, 0] + (alpha * bd + beta * ad) * m[:, 1] + beta * bd * m[:, 2])
+            return base + t * curve + float(contact.sum())
+
+        if slope(1.0) <= 0.0:
+            return 1.0
+        if slope(0.0) >= 0.0:
+            return 0.0
+        lo, hi = 0.0, 1.0
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            if slope(mid) > 0.0:
+                hi = mid
+            else:
+                lo = mid
+        return hi
 
     def response(self) -> tuple[np.ndarray, np.ndarray]:
         """(u_1 (N, 2), phi_1 (N,)) of the current operator (beams, pins and contact parts as set)."""
@@ -321,7 +401,8 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         ``stop_reason`` ("d_max" or "eps_max"), ``final_strain`` (the strain of the last break,
         also when the run stops on eps_max), ``displacement`` (N, 2) and ``rotation`` (N,) of the
         final equilibrium, ``intact`` (N_B,), ``refactorisations``, ``contact_iterations`` (Newton
-        steps) and ``contact_faces`` (faces in contact at the end).
+        steps), ``contact_damped_steps`` (of those, the steps the line search shortened) and
+        ``contact_faces`` (faces in contact at the end).
     """
     if not substrate_stiffness > 0:
         raise ValueError(f"substrate_stiffness must be > 0 for the quasi-static solver, got {substrate_stiffness}")
@@ -380,6 +461,7 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         "intact": intact,
         "refactorisations": eq.refactorisations,
         "contact_iterations": eq.contact_iterations,
+        "contact_damped_steps": eq.damped_steps,
         "contact_faces": int(np.count_nonzero(eq.face_g[:, 0] > 0)),
     }
 

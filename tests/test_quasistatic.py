@@ -117,6 +117,23 @@ def test_woodbury_updates_agree_with_refactorising_every_break(lattice, contact)
     np.testing.assert_allclose(b["displacement"], a["displacement"], atol=1e-10 * np.abs(a["displacement"]).max())
 
 
+def test_line_search_newton_finds_the_same_contact_equilibria(lattice, monkeypatch):
+    """Newton shortened by the exact line search from its first step: the same breaks and states."""
+    from shrinkwarp.quasistatic import _Equilibrium
+
+    d_s = _d_s(lattice, 5.0)
+    kw = {"eps_th": EPS_TH, "theta_th": THETA_TH, "d_max": 0.4, "contact_modulus": 1.0}
+    plain = quasistatic_breaks(lattice, d_s, **kw)
+    monkeypatch.setattr(_Equilibrium, "PLAIN_NEWTON_STEPS", 0)
+    damped = quasistatic_breaks(lattice, d_s, **kw)
+    assert plain["contact_damped_steps"] == 0 and damped["contact_damped_steps"] > 0
+    assert damped["contact_faces"] > 0
+    np.testing.assert_array_equal(damped["beam"], plain["beam"])
+    np.testing.assert_allclose(damped["strain"], plain["strain"], rtol=1e-10)
+    np.testing.assert_allclose(damped["displacement"], plain["displacement"],
+                               atol=1e-10 * np.abs(plain["displacement"]).max())
+
+
 def test_each_event_obeys_the_rule(lattice):
     d_s = _d_s(lattice)
     out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.3, contact_modulus=0.0)
