@@ -137,6 +137,16 @@ def _band(ax, x, y, err, *, colour, label, log=False, **kw):
     return line
 
 
+def _log_bottom(ax, curves):
+    """Bottom of a log axis a third below the smallest positive value of ``curves``: an error
+    band whose lower edge is near zero (one realisation of K holds a fragment: mean - error
+    cancels to round-off) runs off the axis instead of stretching it to 1e-20."""
+    positive = np.concatenate([np.asarray(c, dtype=float).ravel() for c in curves])
+    positive = positive[np.isfinite(positive) & (positive > 0)]
+    if len(positive):
+        ax.set_ylim(bottom=positive.min() / 3)
+
+
 def _by_radius(stats_list):
     return sorted(stats_list, key=lambda s: _attr(s, "radius"))
 
@@ -602,10 +612,13 @@ def fig5_average_mass(stats_list, fig, *, radius: float | None = None, percolati
     at_r = sorted((s for s in stats_list if _attr(s, "radius") == radius), key=lambda s: _attr(s, "adhesion"))
     if not at_r:
         raise ValueError(f"fig5: no statistics at R = {radius:g} (have R = {radii})")
+    drawn = []
     for s in at_r:
         d, y, e = _curve(s, "m_av_m0")
         _band(ax_a, d, y, e, colour=_adhesion_colour(_attr(s, "adhesion")), label=f"{_attr(s, 'adhesion'):g}", log=True)
+        drawn.append(y)
     ax_a.set_yscale("log")
+    _log_bottom(ax_a, drawn)
     ax_a.set_xlabel("damage d")
     ax_a.set_ylabel(r"$\langle M_{av}\rangle / M_0$")
     ax_a.set_title(f"R = {radius:g}", fontsize=9)
@@ -729,10 +742,12 @@ def _collapse_figure(stats_list, result, fig, *, quantity: str, fit: str):
     # the peak of M_av
     inset = ax.inset_axes([0.15, 0.12, 0.4, 0.4] if quantity == "m_max" else [0.15, 0.55, 0.4, 0.4])
     window = p["window"]
+    drawn = []
     for k, s in enumerate(stats_list):
         r = _attr(s, "radius")
         d, y, e = _curve(s, quantity)
         _band(ax, d, y, e, colour=f"C{k}", label=f"R = {r:g}", log=True)
+        drawn.append(y)
         inside = (d >= window[0]) & (d <= window[1]) if np.all(np.isfinite(window)) else np.ones(len(d), bool)
         x = (d[inside] - p["d_c"]) * r ** p["inv_nu"]
         inset.plot(x, y[inside] * r ** (power * exponent), color=f"C{k}", lw=1)
@@ -740,6 +755,7 @@ def _collapse_figure(stats_list, result, fig, *, quantity: str, fit: str):
     if np.all(np.isfinite(window)):
         ax.axvspan(*window, color="0.93", zorder=0)
     ax.set_yscale("log")
+    _log_bottom(ax, drawn)
     ax.set_xlabel("damage d")
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=7, loc="upper right" if quantity == "m_max" else "lower right")
