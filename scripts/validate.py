@@ -181,8 +181,9 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
     raw = work / f"{case.name}.h5"
     if case.overrides.get("quasistatic"):
         return _run_quasistatic_case(case, params, args, out, raw)
+    resumed = (work / f"{case.name}.h5.ckpt").is_file()
     summary = run_ensemble(params, raw, progress=not args.quiet, checkpoint_every=args.checkpoint_every,
-                           resume=(work / f"{case.name}.h5.ckpt").is_file())
+                           resume=resumed)
     with open_run(raw) as f:
         group = f["realisations"]
         # steps integrated: a preloaded realisation starts at the preload's loading step
@@ -197,7 +198,9 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
         "steps_mean": float(steps.mean()), "steps_max": int(steps.max()),
         "final_damage_mean": float(summary.final_damage.mean()),
         "final_strain_mean": float(summary.final_strain.mean()),
-        "solve_time": summary.solve_time, "cell_steps_per_second": summary.cell_steps_per_second,
+        # solve_time: this process's stepping only; wall_time: every process of the case (resumes too)
+        "solve_time": summary.solve_time, "wall_time": summary.wall_time, "resumed": resumed,
+        "cell_steps_per_second": summary.cell_steps_per_second,
         **crit,
     }
     with open(out / "summary.jsonl", "a") as f:
@@ -213,8 +216,9 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
 
     from shrinkwarp.analysis.stats import analyze_run, write_stats
     from shrinkwarp.io import open_run
-    from shrinkwarp.quasistatic import SOLVER_VERSION, run_quasistatic
+    from shrinkwarp.quasistatic import SOLVER_VERSION, parts_path, run_quasistatic
 
+    resumed = parts_path(raw).is_dir() and any(parts_path(raw).glob("*.npz"))
     start = time.perf_counter()
     run_quasistatic(params, raw, workers=args.workers, progress=not args.quiet)
     wall = time.perf_counter() - start
@@ -223,6 +227,7 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
         events = np.array([group[k].attrs["final_step"] for k in group])
         strain = np.array([group[k].attrs["final_strain"] for k in group])
         damage = np.array([group[k].attrs["final_damage"] for k in group])
+        cpu = float(sum(group[k].attrs["wall_time"] for k in group))
     stats = out / f"{case.name}_stats.h5"
     write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats)
     row = {
@@ -231,7 +236,9 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
         "steps_mean": float(events.mean()), "steps_max": int(events.max()), "steps_are": "events",
         "solver_version": SOLVER_VERSION,
         "final_damage_mean": float(damage.mean()), "final_strain_mean": float(strain.mean()),
-        "solve_time": wall, "cell_steps_per_second": float("nan"),
+        # solve_time: this process's wall time; cpu_time: the realisations' own, summed over every
+        # process and worker that ran them (resumed parts too)
+        "solve_time": wall, "cpu_time": cpu, "resumed": resumed, "cell_steps_per_second": float("nan"),
         **_critical(stats),
     }
     with open(out / "summary.jsonl", "a") as f:

@@ -105,3 +105,24 @@ def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
         main(argv[:-1] + ["*nothing*"])
     assert info.value.code == 2 and "matches --cases" in capsys.readouterr().err
     assert not (tmp_path / "work").exists() or not any((tmp_path / "work").iterdir())
+
+
+
+def test_validation_summary_of_a_quasistatic_case(tmp_path):
+    """The summary row of a quasi-static case: its events, and the realisations' own solver time
+    (which, unlike this process's wall time, also counts parts finished by an earlier process)."""
+    import h5py
+
+    main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
+    out, work = tmp_path / "out", tmp_path / "work"
+    argv = ["quasistatic", "--radius", "5", "--samples", "2", "--device", "cpu", "--adhesions", "0.08",
+            "--workers", "1", "--bootstrap", "20", "--quiet", "--keep-raw", "--out", str(out), "--work", str(work)]
+    assert main(argv) == 0
+    row = json.loads((out / "summary.jsonl").read_text().splitlines()[-1])
+    assert row["case"] == "a0p08_quasistatic" and row["steps_are"] == "events" and row["resumed"] is False
+    with h5py.File(work / "a0p08_quasistatic.h5") as f:
+        own = [g.attrs["wall_time"] for g in f["realisations"].values()]
+        events = [g.attrs["final_step"] for g in f["realisations"].values()]
+    assert len(own) == 2 and row["cpu_time"] == sum(own) > 0 and row["steps_mean"] == sum(events) / 2
+    assert row["cpu_time"] <= row["solve_time"]  # one worker: the parts ran inside this process's time
+    assert 0 < row["d_c"] < 0.4
