@@ -266,7 +266,9 @@ class _Equilibrium:
                 if t < 1.0:
                     self.damped_steps += 1
                     x = last + t * (x - last)
-                    moments, changed = self._contact_parts(broken, x)
+                    # the operator takes the shortened point's parts exactly: its Newton step is
+                    # then a descent direction (t = 0 above means converged, not stuck at a kink)
+                    moments, changed = self._contact_parts(broken, x, tol=0.0)
             last = x
             if len(changed):
                 self.set_contacts(broken[changed], moments[changed], mask)
@@ -278,9 +280,9 @@ class _Equilibrium:
     def _dofs_vector(u1, phi1):
         return np.concatenate([u1, phi1[:, None]], axis=1).ravel()
 
-    def _contact_parts(self, broken, x):
+    def _contact_parts(self, broken, x, tol: float | None = None):
         """Moments of the parts of the broken faces in contact at ``x``, and the faces whose parts
-        differ from the operator's."""
+        differ from the operator's by more than ``tol`` of the face (default ``CONTACT_TOL``)."""
         q = x[self.dofs[broken]]
         width = self.face_width[broken]
         alpha = np.sum(self.face_a0[broken] * q, axis=1)
@@ -289,7 +291,8 @@ class _Equilibrium:
         floor = 1e-12 * max(np.abs(alpha).max(initial=0.0), np.abs(alpha + beta * width).max(initial=0.0))
         moments = self.contact_moments(alpha + floor, beta, width)
         scale = np.stack([width, width**2, width**3], axis=1)
-        changed = np.flatnonzero(np.any(np.abs(moments - self.face_g[broken]) > self.CONTACT_TOL * scale, axis=1))
+        tol = self.CONTACT_TOL if tol is None else tol
+        changed = np.flatnonzero(np.any(np.abs(moments - self.face_g[broken]) > tol * scale, axis=1))
         return moments, changed
 
     def _energy_terms(self, mask):
