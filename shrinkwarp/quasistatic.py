@@ -56,8 +56,9 @@ BREAK_BEND = 2
 
 # Bumped whenever a change can change a result: resumed parts and validate.py's summary carry it.
 SOLVER_VERSION = 3  # 1: no contact (commit 968d53b); 2: contact (45d8141); 3: root polish, gap floor
-# (the contact Newton's line search and step test came later without a bump: they find the same
-# equilibria, to round-off, and change nothing in an event that converged in 20 Newton steps)
+# (the contact Newton's line search and step test came later without a bump: an event that
+# converged in 20 Newton steps takes the same path; one that took more lands on the same
+# equilibrium to the contact tolerance, 1e-9 of a face, instead of to round-off)
 
 # the parameters that mean something for the quasi-static limit (no rate, time step or damping)
 QUASISTATIC_PARAMS = ("radius", "samples", "seed", "first_sample", "delta", "adhesion", "eps_th", "theta_th",
@@ -109,6 +110,7 @@ class _Equilibrium:
         self.refactorisations = 0
         self.contact_iterations = 0
         self.damped_steps = 0  # Newton steps that the line search shortened
+        self.round_off_stops = 0  # events whose Newton iteration ended on the step test
 
     def _faces(self, lat):
         """The shared edge of every beam as a contact face once the beam is broken.
@@ -253,22 +255,25 @@ class _Equilibrium:
             moments, changed = self._contact_parts(broken, x)
             if not len(changed):
                 return u1, phi1
-            self.contact_iterations += 1
             if step >= self.PLAIN_NEWTON_STEPS and last is not None:
-                step_size = np.abs(x - last).max()
-                if step_size <= self.STEP_TOL * np.abs(x).max():
+                if np.abs(x - last).max() <= self.STEP_TOL * np.abs(x).max():
+                    self.round_off_stops += 1
                     return u1, phi1  # the contact parts flip at round-off level
                 if energy is None:
                     energy = self._energy_terms(mask)
                 t = self._line_search(energy, broken, last, x - last)
-                if t == 0.0:  # no descent along the Newton step: round-off again
+                if t == 0.0:
+                    # no descent from last towards its Newton point x: the gradient at last is
+                    # (near) zero, so last and x are the equilibrium to the tolerance of last's parts
+                    self.round_off_stops += 1
                     return u1, phi1
                 if t < 1.0:
                     self.damped_steps += 1
                     x = last + t * (x - last)
-                    # the operator takes the shortened point's parts exactly: its Newton step is
-                    # then a descent direction (t = 0 above means converged, not stuck at a kink)
+                    # the operator takes the shortened point's parts exactly, so that its Newton
+                    # step descends from there (this may refactorise more often: a rare path)
                     moments, changed = self._contact_parts(broken, x, tol=0.0)
+            self.contact_iterations += 1
             last = x
             if len(changed):
                 self.set_contacts(broken[changed], moments[changed], mask)
@@ -404,7 +409,8 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         ``stop_reason`` ("d_max" or "eps_max"), ``final_strain`` (the strain of the last break,
         also when the run stops on eps_max), ``displacement`` (N, 2) and ``rotation`` (N,) of the
         final equilibrium, ``intact`` (N_B,), ``refactorisations``, ``contact_iterations`` (Newton
-        steps), ``contact_damped_steps`` (of those, the steps the line search shortened) and
+        steps), ``contact_damped_steps`` (of those, the steps the line search shortened),
+        ``contact_round_off_stops`` (events that ended on the step test, STEP_TOL) and
         ``contact_faces`` (faces in contact at the end).
     """
     if not substrate_stiffness > 0:
@@ -465,6 +471,7 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         "refactorisations": eq.refactorisations,
         "contact_iterations": eq.contact_iterations,
         "contact_damped_steps": eq.damped_steps,
+        "contact_round_off_stops": eq.round_off_stops,
         "contact_faces": int(np.count_nonzero(eq.face_g[:, 0] > 0)),
     }
 
@@ -493,7 +500,7 @@ def _save_part(folder: Path, index: int, tag: str, out: dict):
     """One finished realisation, written under a temporary name and renamed (a crash leaves no half file)."""
     tmp = folder / f"{index:05d}.tmp.npz"
     meta = {k: out[k] for k in ("stop_reason", "final_strain", "refactorisations", "contact_iterations",
-                                "contact_faces", "wall_time")}
+                                "contact_damped_steps", "contact_round_off_stops", "contact_faces", "wall_time")}
     np.savez(tmp, tag=tag, meta=json.dumps(meta), **{k: out[k] for k in _PART_KEYS})
     os.replace(tmp, folder / f"{index:05d}.npz")
 
@@ -604,6 +611,9 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
                     "stop_reason": out["stop_reason"],
                     "refactorisations": out["refactorisations"],
                     "contact_iterations": out["contact_iterations"],
+                    # -1: a part finished before these were counted
+                    "contact_damped_steps": out.get("contact_damped_steps", -1),
+                    "contact_round_off_stops": out.get("contact_round_off_stops", -1),
                     "contact_faces": out["contact_faces"],
                     "wall_time": out["wall_time"],
                 },

@@ -134,6 +134,50 @@ def test_line_search_newton_finds_the_same_contact_equilibria(lattice, monkeypat
                                atol=1e-10 * np.abs(plain["displacement"]).max())
 
 
+def test_line_search_finds_the_energy_minimum_along_a_line(lattice):
+    """_line_search's t minimises the energy (summed here by quadrature along the faces) on x + t d."""
+    from scipy import sparse
+
+    from shrinkwarp.quasistatic import _Equilibrium
+
+    d_s = _d_s(lattice, 1.0)
+    out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.4, contact_modulus=1.0)
+    mask = out["intact"]
+    eq = _Equilibrium(lattice, d_s, 64, 1.0)
+    eq.reset(mask)
+    u1, phi1 = eq.equilibrium(mask)
+    solution = np.concatenate([u1, phi1[:, None]], axis=1).ravel()
+    broken = np.flatnonzero(~mask)
+    degree = np.bincount(lattice.beam_cells[mask].ravel(), minlength=lattice.num_cells)
+    pins = np.zeros(3 * lattice.num_cells)
+    pins[2::3] = np.where(degree == 0, eq.spring, 0.0)
+    k = stiffness_matrix(lattice, d_s, beam_mask=mask) + sparse.diags(pins)
+    g = shrinkage_load(lattice, beam_mask=mask).ravel()
+    s = np.linspace(0.0, 1.0, 4001)
+
+    def energy(x):
+        q = x[eq.dofs[broken]]
+        gap = (np.sum(eq.face_a0[broken] * q, axis=1)[:, None]
+               + np.sum(eq.face_a1[broken] * q, axis=1)[:, None] * (s * eq.face_width[broken][:, None]))
+        overlap = np.trapezoid(np.minimum(gap, 0.0) ** 2, s, axis=1) * eq.face_width[broken]
+        return 0.5 * x @ (k @ x) + g @ x + 0.5 * np.sum(eq.face_k[broken] * overlap)
+
+    rng = np.random.default_rng(1)
+    scale = np.abs(solution).max()
+    energy_terms = eq._energy_terms(mask)
+    found = []
+    for _ in range(4):
+        x = solution + 0.3 * scale * rng.standard_normal(len(solution))
+        for reach in (0.5, 4.0):  # the minimum inside (0, 1), and beyond 1 (then t = 1)
+            d = reach * (solution - x) + 0.05 * scale * rng.standard_normal(len(solution))
+            t = eq._line_search(energy_terms, broken, x, d)
+            assert 0 < t <= 1 and energy(x + t * d) < energy(x)
+            for other in (0.9 * t, min(1.0, 1.1 * t)):
+                assert energy(x + t * d) <= energy(x + other * d) + 1e-9 * abs(energy(x))
+            found.append(t)
+    assert min(found) < 0.9 and max(found) == 1.0  # both kinds of line were seen
+
+
 def test_each_event_obeys_the_rule(lattice):
     d_s = _d_s(lattice)
     out = quasistatic_breaks(lattice, d_s, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.3, contact_modulus=0.0)
