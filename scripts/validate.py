@@ -218,7 +218,7 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
     from shrinkwarp.io import open_run
     from shrinkwarp.quasistatic import SOLVER_VERSION, parts_path, run_quasistatic
 
-    resumed = parts_path(raw).is_dir() and any(parts_path(raw).glob("*.npz"))
+    resumed = any(parts_path(raw).glob("*.npz"))  # finished realisations of an earlier process
     start = time.perf_counter()
     run_quasistatic(params, raw, workers=args.workers, progress=not args.quiet)
     wall = time.perf_counter() - start

@@ -176,15 +176,22 @@ class _Equilibrium:
         # added stiffness (lam > 0) is a column with C = -1 in K = K_ref - W C W^T
         self._append(dofs, cols, np.zeros(n), -np.sign(lam[f_idx, e_idx]))
 
+    def _stiffness(self, mask):
+        """Sparse stiffness of the beams of ``mask`` and the substrate, with the rotational pin of
+        every cell left without beams (``self.degree`` must be that of ``mask``); no contact."""
+        from scipy import sparse
+
+        spin = np.zeros(3 * self.lattice.num_cells)
+        spin[2::3] = np.where(self.degree == 0, self.spring, 0.0)
+        return stiffness_matrix(self.lattice, self.d_s, beam_mask=mask) + sparse.diags(spin)
+
     def reset(self, mask: np.ndarray):
         from scipy import sparse
         from scipy.sparse.linalg import splu
 
         lat = self.lattice
         self.degree = np.bincount(lat.beam_cells[mask].ravel(), minlength=lat.num_cells)
-        spin = np.zeros(3 * lat.num_cells)
-        spin[2::3] = np.where(self.degree == 0, self.spring, 0.0)
-        k = stiffness_matrix(lat, self.d_s, beam_mask=mask) + sparse.diags(spin)
+        k = self._stiffness(mask)
         faces = np.flatnonzero(self.face_g[:, 0] > 0)
         if len(faces):
             blocks = self._face_blocks(faces, self.face_g[faces])
@@ -302,13 +309,7 @@ class _Equilibrium:
 
     def _energy_terms(self, mask):
         """(K, g): the energy without contact is x.K.x / 2 + g.x (beams of ``mask``, substrate, pins)."""
-        from scipy import sparse
-
-        lat = self.lattice
-        spin = np.zeros(3 * lat.num_cells)
-        spin[2::3] = np.where(self.degree == 0, self.spring, 0.0)
-        k = (stiffness_matrix(lat, self.d_s, beam_mask=mask) + sparse.diags(spin)).tocsr()
-        return k, shrinkage_load(lat, beam_mask=mask).ravel()
+        return self._stiffness(mask).tocsr(), shrinkage_load(self.lattice, beam_mask=mask).ravel()
 
     def _line_search(self, energy, broken, x, d, iterations: int = 60) -> float:
         """The t in (0, 1] that minimises the energy on x + t d (its slope is increasing in t)."""

@@ -107,7 +107,6 @@ def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
     assert not (tmp_path / "work").exists() or not any((tmp_path / "work").iterdir())
 
 
-
 def test_validation_summary_of_a_quasistatic_case(tmp_path):
     """The summary row of a quasi-static case: its events, and the realisations' own solver time
     (which, unlike this process's wall time, also counts parts finished by an earlier process)."""
