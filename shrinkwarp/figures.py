@@ -147,6 +147,40 @@ def _log_bottom(ax, curves):
         ax.set_ylim(bottom=positive.min() / 3)
 
 
+# four corners of an axes (axes fractions: x0, y0, width, height), the first preferred on a tie
+_CORNERS = {"upper left": (0.13, 0.55, 0.4, 0.4), "lower left": (0.13, 0.12, 0.4, 0.4),
+            "upper right": (0.55, 0.55, 0.4, 0.4), "lower right": (0.55, 0.12, 0.4, 0.4)}
+
+
+def _emptiest_corners(ax, curves, preferred: str):
+    """The corners of ``ax`` ordered by how much of ``curves`` ((x, y) pairs in data coordinates,
+    with the axes' limits and scales already set) they cover, fewest first, ``preferred`` first
+    among equals: where an inset hides the least of the curves. Each line is sampled along its
+    segments (20 points per segment, in axes coordinates), so a jump of a step-like curve counts."""
+    to_axes = ax.transData + ax.transAxes.inverted()
+    points = [np.zeros((0, 2))]
+    t = np.linspace(0.0, 1.0, 20, endpoint=False)[:, None, None]
+    for x, y in curves:
+        xy = np.column_stack([np.asarray(x, float), np.asarray(y, float)])
+        ok = np.all(np.isfinite(xy), axis=1)
+        if ax.get_yscale() == "log":
+            ok &= xy[:, 1] > 0
+        xy = to_axes.transform(xy[ok])
+        if len(xy) > 1:
+            points.append((xy[:-1] + t * (xy[1:] - xy[:-1])).reshape(-1, 2))
+        points.append(xy)
+    points = np.concatenate(points)
+
+    def covered(name):
+        x0, y0, w, h = _CORNERS[name]
+        inside = ((points[:, 0] >= x0) & (points[:, 0] <= x0 + w)
+                  & (points[:, 1] >= y0) & (points[:, 1] <= y0 + h))
+        return int(inside.sum())
+
+    order = [preferred] + [c for c in _CORNERS if c != preferred]
+    return sorted(order, key=covered)  # stable: the preferred corner wins a tie
+
+
 def _by_radius(stats_list):
     return sorted(stats_list, key=lambda s: _attr(s, "radius"))
 
@@ -738,27 +772,30 @@ def _collapse_figure(stats_list, result, fig, *, quantity: str, fit: str):
     if not np.isfinite(exponent):
         raise ValueError(f"the {fit!r} fit has no {exp_name}; use fit='joint' or the matching single fit")
     ax = fig.add_subplot(1, 1, 1)
-    # the corner the curves leave empty: lower left below the plateau of M_max, upper left before
-    # the peak of M_av
-    inset = ax.inset_axes([0.15, 0.12, 0.4, 0.4] if quantity == "m_max" else [0.15, 0.55, 0.4, 0.4])
     window = p["window"]
-    drawn = []
+    drawn, scaled = [], []
     for k, s in enumerate(stats_list):
         r = _attr(s, "radius")
         d, y, e = _curve(s, quantity)
         _band(ax, d, y, e, colour=f"C{k}", label=f"R = {r:g}", log=True)
-        drawn.append(y)
+        drawn.append((d, y))
         inside = (d >= window[0]) & (d <= window[1]) if np.all(np.isfinite(window)) else np.ones(len(d), bool)
-        x = (d[inside] - p["d_c"]) * r ** p["inv_nu"]
-        inset.plot(x, y[inside] * r ** (power * exponent), color=f"C{k}", lw=1)
+        scaled.append(((d[inside] - p["d_c"]) * r ** p["inv_nu"], y[inside] * r ** (power * exponent)))
     ax.axvline(p["d_c"], color="k", ls=":", lw=1)
     if np.all(np.isfinite(window)):
         ax.axvspan(*window, color="0.93", zorder=0)
     ax.set_yscale("log")
-    _log_bottom(ax, drawn)
+    _log_bottom(ax, [y for _, y in drawn])
     ax.set_xlabel("damage d")
     ax.set_ylabel(ylabel)
-    ax.legend(fontsize=7, loc="upper right" if quantity == "m_max" else "lower right")
+    # the inset in the corner the curves leave emptiest (lower left below the plateau of M_max,
+    # upper left before the peak of M_av, unless a wide window moves the curves there), the
+    # legend in the next emptiest
+    corners = _emptiest_corners(ax, drawn, "lower left" if quantity == "m_max" else "upper left")
+    inset = ax.inset_axes(_CORNERS[corners[0]])
+    for k, (x, y) in enumerate(scaled):
+        inset.plot(x, y, color=f"C{k}", lw=1)
+    ax.legend(fontsize=7, loc=corners[1], bbox_to_anchor=_CORNERS[corners[1]])
     inset.set_yscale("log")
     inset.set_xlabel(r"$(d - d_c)\, R^{1/\nu}$", fontsize=7)
     inset.set_ylabel(ylabel_scaled, fontsize=7)

@@ -179,6 +179,23 @@ def test_crack_field_figure_is_tolerant():
     figures.fig2_crack_field(data, Figure())
 
 
+def test_collapse_inset_goes_where_the_curves_are_not():
+    from matplotlib.figure import Figure
+
+    ax = Figure().add_subplot(1, 1, 1)
+    ax.set_xlim(0, 1)
+    ax.set_yscale("log")
+    ax.set_ylim(1e-3, 1e3)
+    # a curve through the upper left corner only: its points lie at axes fractions x < 0.5, y > 0.6
+    x = np.linspace(0.0, 0.45, 50)
+    curve = (x, 10 ** (0.6 * 6 - 3 + x))
+    order = figures._emptiest_corners(ax, [curve], "upper left")
+    assert order[0] != "upper left" and order[-1] == "upper left"
+    assert figures._emptiest_corners(ax, [curve], "lower right")[0] == "lower right"
+    # nothing drawn (and values a log axis cannot show): the preferred corner
+    assert figures._emptiest_corners(ax, [(x, np.zeros_like(x))], "upper left")[0] == "upper left"
+
+
 def test_figure_functions_take_loaded_data(drawn, campaign):
     from matplotlib.figure import Figure
 
