@@ -343,7 +343,9 @@ def main(argv=None) -> int:
         row = run_case(case, args, args.out, args.work)
         print(f"{case.name}: d_c = {row['d_c']:.4f} +- {row['d_c_err']:.4f}, "
               f"{row['steps_mean']:,.0f} {row.get('steps_are', 'steps')}, "
-              f"{row['solve_time']:.1f} s, {row['cell_steps_per_second']:.3g} cell-steps/s", flush=True)
+              f"{row['solve_time']:.1f} s, " + (f"{row['cpu_time']:.0f} s of solver time"
+                                                 if "cpu_time" in row else
+                                                 f"{row['cell_steps_per_second']:.3g} cell-steps/s"), flush=True)
     if args.report:
         text = report(args.out)
         (args.out / "report.md").write_text(text)

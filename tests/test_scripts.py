@@ -107,7 +107,7 @@ def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
     assert not (tmp_path / "work").exists() or not any((tmp_path / "work").iterdir())
 
 
-def test_validation_summary_of_a_quasistatic_case(tmp_path):
+def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):
     """The summary row of a quasi-static case: its events, and the realisations' own solver time
     (which, unlike this process's wall time, also counts parts finished by an earlier process)."""
     import h5py
@@ -119,6 +119,8 @@ def test_validation_summary_of_a_quasistatic_case(tmp_path):
     assert main(argv) == 0
     row = json.loads((out / "summary.jsonl").read_text().splitlines()[-1])
     assert row["case"] == "a0p08_quasistatic" and row["steps_are"] == "events" and row["resumed"] is False
+    printed = capsys.readouterr().out  # events and solver time, not a cell-steps rate it has none of
+    assert f"{row['cpu_time']:.0f} s of solver time" in printed and "cell-steps/s" not in printed
     with h5py.File(work / "a0p08_quasistatic.h5") as f:
         own = [g.attrs["wall_time"] for g in f["realisations"].values()]
         events = [g.attrs["final_step"] for g in f["realisations"].values()]
