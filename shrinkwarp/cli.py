@@ -146,6 +146,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", default=None, help="address of an existing dask scheduler (e.g. tcp://host:8786)")
     sw.add_argument("--workers", default=None, help="CPU workers of the local cluster (default 2)")
     sw.add_argument("--dry-run", action="store_true", help="list the jobs and what is left to do, run nothing")
+    sw.add_argument("--jobs", default=None, metavar="PATTERNS",
+                    help="only the jobs whose names match one of these comma-separated shell patterns, e.g. "
+                         "'paper_adhesion5_radius30_*,paper_adhesion1_*' (a slice that fits the GPU time at hand; "
+                         "--dry-run lists the names and the slice's time)")
     sw.add_argument("--throughput", default=None,
                     help="cell-steps per second of one worker, or a `shrinkwarp bench` JSON file, for the dry run's "
                          "time estimate (the mean of its two phases is used)")
@@ -397,6 +401,13 @@ def _cmd_sweep(args) -> int:
 
     workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1", lambda v: v >= 1)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
+    if args.jobs is not None:
+        import fnmatch
+
+        patterns = [x.strip() for x in args.jobs.split(",") if x.strip()]
+        jobs = [j for j in jobs if any(fnmatch.fnmatchcase(j.name, pat) for pat in patterns)]
+        if not jobs:
+            raise ParameterError("--jobs", f"patterns matching a job of {args.campaign} (see --dry-run)", args.jobs)
     if args.dry_run:
         from .sweep import estimate_cell_steps, stale_reason
 

@@ -145,6 +145,21 @@ def test_dry_run_estimates_time(campaign, capsys):
     assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "fast"]) == 2
 
 
+def test_a_slice_of_the_jobs(campaign, capsys, monkeypatch):
+    from shrinkwarp import cli, sweep
+
+    assert cli.main(["sweep", str(campaign), "--dry-run", "--jobs", "t_radius6_*"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert [line.split(":")[0] for line in out[:-1]] == ["t_radius6_s00000", "t_radius6_s00002"]
+    assert out[-1].startswith("2 jobs, 2 to run")
+    ran = []
+    monkeypatch.setattr(sweep, "run_sweep", lambda jobs, **kw: ran.extend(jobs) or [])
+    assert cli.main(["sweep", str(campaign), "--jobs", "t_radius5_s00002, t_radius6_s00000"]) == 0
+    assert [j.name for j in ran] == ["t_radius5_s00002", "t_radius6_s00000"]
+    assert cli.main(["sweep", str(campaign), "--dry-run", "--jobs", "t_radius7_*"]) == 2
+    assert "--jobs" in capsys.readouterr().err
+
+
 def test_paper_campaign_expands():
     from pathlib import Path
 
