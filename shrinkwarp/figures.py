@@ -157,6 +157,7 @@ def _emptiest_corners(ax, curves, preferred: str):
     with the axes' limits and scales already set) they cover, fewest first, ``preferred`` first
     among equals: where an inset hides the least of the curves. Each line is sampled along its
     segments (20 points per segment, in axes coordinates), so a jump of a step-like curve counts."""
+    ax.get_xlim(), ax.get_ylim()  # settle a pending autoscale, which transData does not do
     to_axes = ax.transData + ax.transAxes.inverted()
     points = [np.zeros((0, 2))]
     t = np.linspace(0.0, 1.0, 20, endpoint=False)[:, None, None]

@@ -194,6 +194,10 @@ def test_collapse_inset_goes_where_the_curves_are_not():
     assert figures._emptiest_corners(ax, [curve], "lower right")[0] == "lower right"
     # nothing drawn (and values a log axis cannot show): the preferred corner
     assert figures._emptiest_corners(ax, [(x, np.zeros_like(x))], "upper left")[0] == "upper left"
+    # limits left to autoscale (still pending when the corners are chosen): a rising diagonal
+    ax = Figure().add_subplot(1, 1, 1)
+    ax.plot(10 * x, 100 + x)
+    assert figures._emptiest_corners(ax, [(10 * x, 100 + x)], "lower left")[:2] == ["upper left", "lower right"]
 
 
 def test_figure_functions_take_loaded_data(drawn, campaign):
