@@ -145,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("campaign", type=Path, help="campaign TOML file")
     sw.add_argument("--scheduler", default=None, help="address of an existing dask scheduler (e.g. tcp://host:8786)")
     sw.add_argument("--workers", default=None, help="CPU workers of the local cluster (default 2)")
+    sw.add_argument("--serial", action="store_true",
+                    help="no Dask: run the jobs one after another in this process (one GPU, cuda = cuda:0, or the CPU)")
     sw.add_argument("--dry-run", action="store_true", help="list the jobs and what is left to do, run nothing")
     sw.add_argument("--jobs", default=None, metavar="PATTERNS",
                     help="only the jobs whose names match one of these comma-separated shell patterns, e.g. "
@@ -430,7 +432,14 @@ def _cmd_sweep(args) -> int:
             summary += f", ~{total / rate / 3600:.2f} h of one worker at {rate:.3g} cell-steps/s"
         print(summary)
         return 0
-    records = run_sweep(jobs, scheduler=args.scheduler, workers=workers, progress=not args.quiet)
+    if args.serial:
+        if args.scheduler is not None or workers is not None:
+            raise ParameterError("--serial", "no --scheduler or --workers beside it", "both given")
+        from .sweep import run_serial
+
+        records = run_serial(jobs, progress=not args.quiet)
+    else:
+        records = run_sweep(jobs, scheduler=args.scheduler, workers=workers, progress=not args.quiet)
     counts = {}
     for r in records:
         counts[r["status"]] = counts.get(r["status"], 0) + 1

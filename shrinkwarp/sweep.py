@@ -42,7 +42,7 @@ from pathlib import Path
 
 from .params import PARAM_NAMES, Params, ParameterError, read_toml
 
-__all__ = ["Job", "load_campaign", "expand_jobs", "run_job", "run_sweep"]
+__all__ = ["Job", "load_campaign", "expand_jobs", "run_job", "run_serial", "run_sweep"]
 
 
 @dataclass(frozen=True)
@@ -243,6 +243,35 @@ def _worker_index() -> int:
         return 0
 
 
+def _refuse_stale(jobs: list[Job]) -> None:
+    stale = [(job, why) for job in jobs if (why := stale_reason(job))]
+    if stale:  # skipping them would pass old results off as the campaign's
+        listed = "; ".join(f"{job.path.name}: {why}" for job, why in stale[:5])
+        more = f" (and {len(stale) - 5} more)" if len(stale) > 5 else ""
+        raise ParameterError("campaign", "finished job files made with the campaign's parameters "
+                             f"(move them away, or restore the campaign): {listed}{more}")
+
+
+def run_serial(jobs: list[Job], *, progress: bool = True) -> list[dict]:
+    """Run the jobs that are not finished one after another in this process, without Dask (on
+    one GPU, ``cuda`` meaning ``cuda:0``, or on the CPU); returns one record per job. A failed
+    job is recorded and the next one runs; an interrupted one resumes from its checkpoint when
+    the sweep is started again."""
+    from tqdm.auto import tqdm
+
+    _refuse_stale(jobs)
+    records = []
+    bar = tqdm(total=len(jobs), unit="job", disable=not progress)
+    for job in jobs:
+        try:
+            records.append(run_job(job))
+        except Exception as exc:  # noqa: BLE001 - a failed job is reported, the sweep goes on
+            records.append({"job": job.name, "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
+        bar.update(1)
+    bar.close()
+    return records
+
+
 def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | None = None,
               device_count: int | None = None, progress: bool = True, retries: int = 3) -> list[dict]:
     """Run the jobs that are not finished on a dask.distributed cluster; returns one record per job.
@@ -253,12 +282,7 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
     from distributed import Client, LocalCluster, as_completed
     from tqdm.auto import tqdm
 
-    stale = [(job, why) for job in jobs if (why := stale_reason(job))]
-    if stale:  # skipping them would pass old results off as the campaign's
-        listed = "; ".join(f"{job.path.name}: {why}" for job, why in stale[:5])
-        more = f" (and {len(stale) - 5} more)" if len(stale) > 5 else ""
-        raise ParameterError("campaign", "finished job files made with the campaign's parameters "
-                             f"(move them away, or restore the campaign): {listed}{more}")
+    _refuse_stale(jobs)
     todo = [job for job in jobs if not is_complete(job.path)]
     records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
     if not todo:
