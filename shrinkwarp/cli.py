@@ -402,14 +402,19 @@ def _cmd_sweep(args) -> int:
     from .sweep import expand_jobs, is_complete, load_campaign, run_sweep
 
     workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1", lambda v: v >= 1)
+    if args.serial and (args.scheduler is not None or workers is not None):
+        given = " and ".join(f for f, v in (("--scheduler", args.scheduler), ("--workers", workers)) if v is not None)
+        raise ParameterError("--serial", "no --scheduler or --workers beside it", given)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
     if args.jobs is not None:
         import fnmatch
 
         patterns = [x.strip() for x in args.jobs.split(",") if x.strip()]
+        unmatched = [pat for pat in patterns if not any(fnmatch.fnmatchcase(j.name, pat) for j in jobs)]
+        if unmatched or not patterns:  # a typo in one pattern would silently drop part of the slice
+            raise ParameterError("--jobs", f"patterns that each match a job of {args.campaign} (see --dry-run)",
+                                 ", ".join(unmatched) or args.jobs)
         jobs = [j for j in jobs if any(fnmatch.fnmatchcase(j.name, pat) for pat in patterns)]
-        if not jobs:
-            raise ParameterError("--jobs", f"patterns matching a job of {args.campaign} (see --dry-run)", args.jobs)
     if args.dry_run:
         from .sweep import estimate_cell_steps, stale_reason
 
@@ -433,8 +438,6 @@ def _cmd_sweep(args) -> int:
         print(summary)
         return 0
     if args.serial:
-        if args.scheduler is not None or workers is not None:
-            raise ParameterError("--serial", "no --scheduler or --workers beside it", "both given")
         from .sweep import run_serial
 
         records = run_serial(jobs, progress=not args.quiet)

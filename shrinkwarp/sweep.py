@@ -255,20 +255,23 @@ def _refuse_stale(jobs: list[Job]) -> None:
 def run_serial(jobs: list[Job], *, progress: bool = True) -> list[dict]:
     """Run the jobs that are not finished one after another in this process, without Dask (on
     one GPU, ``cuda`` meaning ``cuda:0``, or on the CPU); returns one record per job. A failed
-    job is recorded and the next one runs; an interrupted one resumes from its checkpoint when
-    the sweep is started again."""
+    job is recorded and the next one runs (no retries, unlike the Dask path's three); an
+    interrupted one resumes from its checkpoint when the sweep is started again."""
     from tqdm.auto import tqdm
 
     _refuse_stale(jobs)
-    records = []
-    bar = tqdm(total=len(jobs), unit="job", disable=not progress)
-    for job in jobs:
-        try:
-            records.append(run_job(job))
-        except Exception as exc:  # noqa: BLE001 - a failed job is reported, the sweep goes on
-            records.append({"job": job.name, "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
-        bar.update(1)
-    bar.close()
+    todo = [job for job in jobs if not is_complete(job.path)]
+    records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
+    failed = 0
+    with tqdm(total=len(todo), unit="job", disable=not progress) as bar:
+        for job in todo:
+            try:
+                records.append(run_job(job))
+            except Exception as exc:  # noqa: BLE001 - a failed job is reported, the sweep goes on
+                failed += 1
+                records.append({"job": job.name, "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
+            bar.update(1)
+            bar.set_postfix(done=bar.n - failed, failed=failed)
     return records
 
 

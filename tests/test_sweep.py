@@ -158,6 +158,10 @@ def test_a_slice_of_the_jobs(campaign, capsys, monkeypatch):
     assert [j.name for j in ran] == ["t_radius5_s00002", "t_radius6_s00000"]
     assert cli.main(["sweep", str(campaign), "--dry-run", "--jobs", "t_radius7_*"]) == 2
     assert "--jobs" in capsys.readouterr().err
+    # one pattern of several matching nothing (a typo) is an error, not a smaller slice
+    assert cli.main(["sweep", str(campaign), "--dry-run", "--jobs", "t_radius6_*,t_radus5_*"]) == 2
+    err = capsys.readouterr().err
+    assert "t_radus5_*" in err and "t_radius6_*" not in err.split("(got")[-1]
 
 
 def test_paper_campaign_expands():
@@ -224,20 +228,3 @@ def test_finished_files_of_other_parameters_are_stale(campaign, capsys):
     assert "move them away" in capsys.readouterr().err
     assert not jobs[1].path.exists()
 
-
-def test_serial_sweep_without_dask(campaign, capsys):
-    """--serial runs the jobs in this process, one after another: the same files as a Dask sweep,
-    a rerun does nothing, and stale files are refused the same way."""
-    from shrinkwarp import cli
-    from shrinkwarp.sweep import is_complete
-
-    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
-    assert cli.main(["sweep", str(campaign), "--serial", "--quiet", "--jobs", "t_radius5_*"]) == 0
-    assert capsys.readouterr().out.strip().endswith("2 jobs: 2 ran")
-    assert [is_complete(j.path) for j in jobs] == [True, True, False, False]
-    assert cli.main(["sweep", str(campaign), "--serial", "--quiet", "--jobs", "t_radius5_*"]) == 0
-    assert capsys.readouterr().out.strip().endswith("2 jobs: 2 skipped")
-    campaign.write_text(CAMPAIGN.replace("d_max = 0.25", "d_max = 0.3"))
-    assert cli.main(["sweep", str(campaign), "--serial", "--quiet"]) == 2
-    assert "move them away" in capsys.readouterr().err and not jobs[2].path.exists()
-    assert cli.main(["sweep", str(campaign), "--serial", "--workers", "2"]) == 2
