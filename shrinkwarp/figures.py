@@ -155,28 +155,40 @@ _CORNERS = {"upper left": (0.13, 0.55, 0.4, 0.4), "lower left": (0.13, 0.12, 0.4
 def _emptiest_corners(ax, curves, preferred: str):
     """The corners of ``ax`` ordered by how much of ``curves`` ((x, y) pairs in data coordinates,
     with the axes' limits and scales already set) they cover, fewest first, ``preferred`` first
-    among equals: where an inset hides the least of the curves. Each line is sampled along its
-    segments (20 points per segment, in axes coordinates), so a jump of a step-like curve counts."""
+    among equals: where an inset hides the least of the curves. What a corner covers is the length
+    of line inside it (in axes coordinates, each segment sampled every 0.005; a point with no
+    segment, a token 1e-6), so a long jump of a step-like curve counts as much as many short steps
+    and a finely sampled stretch no more than a coarse one, and a point that a log axis cannot show
+    (or a NaN) breaks the line instead of being bridged."""
     ax.get_xlim(), ax.get_ylim()  # settle a pending autoscale, which transData does not do
     to_axes = ax.transData + ax.transAxes.inverted()
-    points = [np.zeros((0, 2))]
-    t = np.linspace(0.0, 1.0, 20, endpoint=False)[:, None, None]
+    spacing = 0.005
+    samples, weights = [np.zeros((0, 2))], [np.zeros(0)]
     for x, y in curves:
         xy = np.column_stack([np.asarray(x, float), np.asarray(y, float)])
         ok = np.all(np.isfinite(xy), axis=1)
-        if ax.get_yscale() == "log":
-            ok &= xy[:, 1] > 0
-        xy = to_axes.transform(xy[ok])
-        if len(xy) > 1:
-            points.append((xy[:-1] + t * (xy[1:] - xy[:-1])).reshape(-1, 2))
-        points.append(xy)
-    points = np.concatenate(points)
+        for k, scale in enumerate((ax.get_xscale(), ax.get_yscale())):
+            if scale == "log":
+                ok &= xy[:, k] > 0
+        xy[~ok] = 1.0  # any value the transform takes; these points and their segments are dropped
+        xy = to_axes.transform(xy)
+        samples.append(xy[ok])
+        weights.append(np.full(int(ok.sum()), 1e-6))
+        both = ok[:-1] & ok[1:]
+        a, b = xy[:-1][both], xy[1:][both]
+        length = np.hypot(*(b - a).T)
+        n = np.maximum(1, np.ceil(length / spacing)).astype(int)
+        seg = np.repeat(np.arange(len(a)), n)
+        t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 0.5) / n[seg]
+        samples.append(a[seg] + t[:, None] * (b - a)[seg])
+        weights.append((length / n)[seg])
+    points, weights = np.concatenate(samples), np.concatenate(weights)
 
     def covered(name):
         x0, y0, w, h = _CORNERS[name]
         inside = ((points[:, 0] >= x0) & (points[:, 0] <= x0 + w)
                   & (points[:, 1] >= y0) & (points[:, 1] <= y0 + h))
-        return int(inside.sum())
+        return round(float(weights[inside].sum()), 9)
 
     order = [preferred] + [c for c in _CORNERS if c != preferred]
     return sorted(order, key=covered)  # stable: the preferred corner wins a tie

@@ -198,6 +198,21 @@ def test_collapse_inset_goes_where_the_curves_are_not():
     ax = Figure().add_subplot(1, 1, 1)
     ax.plot(10 * x, 100 + x)
     assert figures._emptiest_corners(ax, [(10 * x, 100 + x)], "lower left")[:2] == ["upper left", "lower right"]
+    # what counts is the length of line in a corner, not its number of points: a long straight
+    # stretch through the lower right outweighs a short, finely sampled wiggle in the upper left
+    ax = Figure().add_subplot(1, 1, 1)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    long_line = ([0.6, 0.95], [0.15, 0.45])
+    wiggle = (np.linspace(0.2, 0.3, 60), 0.8 + 0.002 * np.sin(np.arange(60)))
+    assert figures._emptiest_corners(ax, [long_line, wiggle], "upper left")[2:] == ["upper left", "lower right"]
+    # a NaN, or a value a log axis cannot show, breaks the line: no segment bridges it
+    for y in ([0.97, np.nan, 0.05], [0.97, 0.0, 0.05]):
+        ax.set_yscale("log" if y[1] == 0 else "linear")
+        ax.set_ylim(0.01 if y[1] == 0 else 0, 1)
+        gap = ([0.05, 0.5, 0.97], y)
+        assert figures._emptiest_corners(ax, [gap], "lower right")[0] == "lower right"
+        assert figures._emptiest_corners(ax, [gap], "upper left")[0] == "upper left"
 
 
 def test_figure_functions_take_loaded_data(drawn, campaign):
