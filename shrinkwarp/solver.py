@@ -19,7 +19,18 @@ import warp as wp
 from .kernels.step import COUNTER_STRIDE, NSLOTS, contact_list_capacity, step_kernels
 from .state import State
 
-__all__ = ["Solver"]
+__all__ = ["Solver", "stop_progress"]
+
+
+def stop_progress(counters: dict, max_broken, max_load_step) -> float:
+    """How far an ensemble is towards its stop, in [0, 1]: per realisation the larger of broken
+    beams / beams at d_max and loading steps / steps to eps_max (1 once it stopped, for whatever
+    reason), averaged over the realisations. Its growth in time is not uniform (damage rises
+    fastest just after the first cracks), so a bar's time to go from it is an estimate."""
+    broken = np.asarray(counters["broken"], float) / np.maximum(1, max_broken)
+    loaded = np.asarray(counters["load_step"], float) / np.maximum(1, max_load_step)
+    each = np.where(counters["active"], np.clip(np.maximum(broken, loaded), 0.0, 1.0), 1.0)
+    return float(each.mean()) if each.size else 1.0
 
 
 class Solver:
@@ -184,8 +195,10 @@ class Solver:
     def run(self, *, progress: bool = True, max_chunks: int | None = None, on_chunk=None) -> dict:
         """Step until every realisation has stopped (d_max, eps_max or divergence).
 
-        A tqdm bar shows the shrinkage strain of the slowest running realisation, the mean damage
-        and the steps per second. ``on_chunk(counters)`` is called after every chunk with the
+        A tqdm bar shows how far the ensemble is towards its stop (:func:`stop_progress`: each
+        realisation the nearer of d_max and eps_max, a stopped one done, averaged), so its
+        remaining time is an estimate of the run's; beside it the step, the shrinkage strain of the
+        slowest running realisation and the mean damage. ``on_chunk(counters)`` is called after every chunk with the
         per-sample counters (for checkpoints and messages); if it returns True the run stops.
         Returns wall time, steps taken and useful cell-steps per second of this call.
         """
@@ -198,9 +211,11 @@ class Solver:
         rate_dt = np.array([m.params.rate * s.dt for s in m.samples])
         counters = self.counters()
         first_steps = counters["step"].copy()
-        total_steps = int(max(s.max_load_step for s in m.samples))
-        bar = tqdm(total=total_steps, initial=int(counters["step"].max()), unit="step", disable=not progress,
-                   dynamic_ncols=True, leave=False)
+        max_broken = np.array([s.max_broken for s in m.samples])
+        max_load_step = np.array([s.max_load_step for s in m.samples])
+        bar = tqdm(total=1.0, initial=stop_progress(counters, max_broken, max_load_step), disable=not progress,
+                   dynamic_ncols=True, leave=False,
+                   bar_format="{l_bar}{bar}| [{elapsed}<{remaining}{postfix}]")
         start = time.perf_counter()
         chunks = 0
         try:
@@ -212,8 +227,9 @@ class Solver:
                 strain = float(np.min((rate_dt * counters["load_step"])[running])) if running.any() else float(
                     np.max(rate_dt * counters["load_step"]))
                 damage = float(np.mean(counters["broken"] / num_beams))
-                bar.set_postfix(strain=f"{strain:.4f}", damage=f"{damage:.3f}", active=int(running.sum()))
-                bar.update(max(0, min(int(counters["step"].max()), total_steps) - bar.n))
+                bar.set_postfix(step=int(counters["step"].max()), strain=f"{strain:.4f}", damage=f"{damage:.3f}",
+                                active=int(running.sum()), refresh=False)
+                bar.update(stop_progress(counters, max_broken, max_load_step) - bar.n)
                 if on_chunk is not None and on_chunk(counters):
                     break
                 if max_chunks is not None and chunks >= max_chunks:

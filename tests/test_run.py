@@ -175,3 +175,25 @@ def test_final_state_is_checked(limit):
     before = solver.state.beam_break_step.numpy().copy()
     solver.check_breaking()
     np.testing.assert_array_equal(solver.state.beam_break_step.numpy(), before)
+
+
+def test_stop_progress_counts_each_realisation_to_its_own_stop(capsys):
+    """The bar's fraction: per realisation the nearer of d_max and eps_max, a stopped one done;
+    over a run it never falls and ends at 1 (two realisations stopping at different steps)."""
+    from helpers import make_solver
+
+    from shrinkwarp.solver import stop_progress
+
+    counters = {"broken": np.array([50, 10, 3, 0]), "load_step": np.array([10, 30, 5, 0]),
+                "active": np.array([True, True, False, True])}
+    # 50/40 of the beams at d_max -> done; 30/100 of the loading beats 10/40; stopped; not started
+    assert stop_progress(counters, np.array([40, 40, 40, 40]), np.array([100] * 4)) == pytest.approx((1 + 0.3 + 1 + 0) / 4)
+
+    solver = make_solver(5.0, samples=2, rate=1e-3, d_max=0.3, chunk_steps=100)
+    info = solver.model.samples
+    seen = []
+    solver.run(progress=True, on_chunk=lambda c: seen.append(
+        stop_progress(c, np.array([s.max_broken for s in info]), np.array([s.max_load_step for s in info]))))
+    assert len(seen) > 3 and np.all(np.diff(seen) >= 0) and 0 < seen[0] < 1 and seen[-1] == 1.0
+    err = capsys.readouterr().err  # the bar: a percentage, then the step and strain beside it
+    assert "%|" in err and "step=" in err and "strain=" in err
