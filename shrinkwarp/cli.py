@@ -145,6 +145,12 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("campaign", type=Path, help="campaign TOML file")
     sw.add_argument("--scheduler", default=None, help="address of an existing dask scheduler (e.g. tcp://host:8786)")
     sw.add_argument("--workers", default=None, help="CPU workers of the local cluster (default 2)")
+    sw.add_argument("--gpus", default=None,
+                    help="GPUs of the local cluster for CUDA jobs, one worker each on cuda:0 .. cuda:N-1 "
+                         "(default: every GPU Warp sees)")
+    sw.add_argument("--record", type=Path, default=None, metavar="FILE.json",
+                    help="write every job's record (worker, device, wall and clock times, cell-steps) and where "
+                         "the sweep's time went (makespan, throughput per worker, busy and idle time) to this file")
     sw.add_argument("--serial", action="store_true",
                     help="no Dask: run the jobs one after another in this process (one GPU, cuda = cuda:0, or the CPU)")
     sw.add_argument("--dry-run", action="store_true", help="list the jobs and what is left to do, run nothing")
@@ -401,10 +407,15 @@ def _cmd_crack_field(args) -> int:
 def _cmd_sweep(args) -> int:
     from .sweep import expand_jobs, is_complete, load_campaign, run_sweep
 
-    workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1", lambda v: v >= 1)
-    if args.serial and (args.scheduler is not None or workers is not None):
-        given = " and ".join(f for f, v in (("--scheduler", args.scheduler), ("--workers", workers)) if v is not None)
-        raise ParameterError("--serial", "no --scheduler or --workers beside it", given)
+    workers = None if args.workers is None else _number(args.workers, "--workers", int, "an integer >= 1", lambda v: v >= 1)
+    gpus = None if args.gpus is None else _number(args.gpus, "--gpus", int, "an integer >= 1", lambda v: v >= 1)
+    if args.serial and (args.scheduler is not None or workers is not None or gpus is not None):
+        given = " and ".join(f for f, v in (("--scheduler", args.scheduler), ("--workers", workers),
+                                            ("--gpus", gpus)) if v is not None)
+        raise ParameterError("--serial", "no --scheduler, --workers or --gpus beside it", given)
+    if gpus is not None and (args.scheduler is not None or workers is not None):
+        given = "--scheduler" if args.scheduler is not None else "--workers"
+        raise ParameterError("--gpus", "no --scheduler or --workers beside it (it sizes the local cluster)", given)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
     if args.jobs is not None:
         import fnmatch
@@ -440,15 +451,18 @@ def _cmd_sweep(args) -> int:
     if args.serial:
         from .sweep import run_serial
 
-        records = run_serial(jobs, progress=not args.quiet)
+        records = run_serial(jobs, progress=not args.quiet, record=args.record)
     else:
-        records = run_sweep(jobs, scheduler=args.scheduler, workers=workers, progress=not args.quiet)
+        records = run_sweep(jobs, scheduler=args.scheduler, workers=workers, device_count=gpus,
+                            progress=not args.quiet, record=args.record)
     counts = {}
     for r in records:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
         if r["status"] == "failed":
             print(f"shrinkwarp: job {r['job']} failed: {r['error']}", file=sys.stderr)
     print(f"{len(jobs)} jobs: " + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
+    if args.record is not None and any(r["status"] != "skipped" for r in records):
+        print(f"wrote {args.record}")
     return 1 if counts.get("failed") else 0
 
 

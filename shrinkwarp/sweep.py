@@ -36,13 +36,15 @@ dask-kubernetes: start the cluster there and pass its scheduler address).
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from .params import PARAM_NAMES, Params, ParameterError, read_toml
 
-__all__ = ["Job", "load_campaign", "expand_jobs", "run_job", "run_serial", "run_sweep"]
+__all__ = ["Job", "load_campaign", "expand_jobs", "run_job", "run_serial", "run_sweep", "sweep_timing"]
 
 
 @dataclass(frozen=True)
@@ -229,18 +231,73 @@ def run_job(job: Job) -> dict:
         params = params.replace(device=f"cuda:{_worker_index()}")
     job.path.parent.mkdir(parents=True, exist_ok=True)
     resume = checkpoint_path(job.path).is_file()
+    started = time.time()
     summary = run_ensemble(params, job.path, progress=False, checkpoint_every=job.checkpoint_every, resume=resume)
     return {"job": job.name, "status": "resumed" if resume else "ran", "wall_time": summary.wall_time,
-            "device": params.device}
+            "solve_time": summary.solve_time, "cell_steps": round(summary.cell_steps_per_second * summary.solve_time),
+            "device": params.device, "worker": _worker_name(), "started": started, "finished": time.time()}
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().name)
+    except (ImportError, ValueError):
+        return "main"  # not on a Dask worker: --serial
 
 
 def _worker_index() -> int:
     try:
-        from distributed import get_worker
-
-        return int(get_worker().name)
-    except (ImportError, ValueError, TypeError):
+        return int(_worker_name())
+    except ValueError:
         return 0
+
+
+def sweep_timing(records: list[dict], started: float, finished: float, workers: list[str]) -> dict:
+    """Where a sweep's time went, from its job records (``run_job``'s, with host clock times) and
+    the sweep's own start and end: the makespan; cell-steps per second in all and per worker; per
+    worker its jobs, busy time (the sum of its jobs' wall times) and busy fraction of the makespan,
+    idle time before its first job (cluster and worker start-up, scheduling) and after its last
+    (load imbalance at the end). A worker that ran no job counts as idle throughout."""
+    makespan = finished - started
+    ran = [r for r in records if r["status"] in ("ran", "resumed")]
+    per = {}
+    for name in list(workers) + [str(r["worker"]) for r in ran if str(r["worker"]) not in workers]:
+        mine = [r for r in ran if str(r["worker"]) == name]
+        busy = sum(r["wall_time"] for r in mine)
+        per[name] = {
+            "jobs": len(mine), "devices": sorted({r["device"] for r in mine}), "busy_time": busy,
+            "busy_fraction": busy / makespan if makespan > 0 else float("nan"),
+            "cell_steps": sum(r["cell_steps"] for r in mine),
+            "idle_before_first": (min(r["started"] for r in mine) - started) if mine else makespan,
+            "idle_after_last": (finished - max(r["finished"] for r in mine)) if mine else makespan,
+        }
+    cell_steps = sum(r["cell_steps"] for r in ran)
+    n = max(1, len(per))
+    return {
+        "started": started, "finished": finished, "makespan": makespan, "workers": n,
+        "jobs_run": len(ran), "jobs_skipped": sum(r["status"] == "skipped" for r in records),
+        "jobs_failed": sum(r["status"] == "failed" for r in records),
+        "cell_steps": cell_steps,
+        "cell_steps_per_second": cell_steps / makespan if makespan > 0 else float("nan"),
+        "cell_steps_per_second_per_worker": cell_steps / makespan / n if makespan > 0 else float("nan"),
+        "mean_busy_fraction": sum(w["busy_fraction"] for w in per.values()) / n,
+        "per_worker": per,
+    }
+
+
+def _write_record(path, jobs, records, started, finished, workers, mode) -> None:
+    """The sweep's record (``--record``): its jobs, what each did and where the time went."""
+    from . import __version__
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = {"mode": mode, "version": __version__, "jobs": [j.name for j in jobs], "records": records,
+            "timing": sweep_timing(records, started, finished, workers)}
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1, default=str) + "\n")
+    tmp.replace(path)
 
 
 def _refuse_stale(jobs: list[Job]) -> None:
@@ -252,13 +309,15 @@ def _refuse_stale(jobs: list[Job]) -> None:
                              f"(move them away, or restore the campaign): {listed}{more}")
 
 
-def run_serial(jobs: list[Job], *, progress: bool = True) -> list[dict]:
+def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[dict]:
     """Run the jobs that are not finished one after another in this process, without Dask (on
     one GPU, ``cuda`` meaning ``cuda:0``, or on the CPU); returns one record per job. A failed
     job is recorded and the next one runs (no retries, unlike the Dask path's three); an
-    interrupted one resumes from its checkpoint when the sweep is started again."""
+    interrupted one resumes from its checkpoint when the sweep is started again. ``record``: a
+    JSON file for the records and :func:`sweep_timing`, not written when nothing was left to run."""
     from tqdm.auto import tqdm
 
+    started = time.time()
     _refuse_stale(jobs)
     todo = [job for job in jobs if not is_complete(job.path)]
     records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
@@ -272,19 +331,26 @@ def run_serial(jobs: list[Job], *, progress: bool = True) -> list[dict]:
                 records.append({"job": job.name, "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
             bar.update(1)
             bar.set_postfix(done=bar.n - failed, failed=failed)
+    if record is not None and todo:  # nothing ran: an earlier record of these jobs is kept
+        _write_record(record, jobs, records, started, time.time(), ["main"], "serial")
     return records
 
 
 def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | None = None,
-              device_count: int | None = None, progress: bool = True, retries: int = 3) -> list[dict]:
+              device_count: int | None = None, progress: bool = True, retries: int = 3,
+              record=None) -> list[dict]:
     """Run the jobs that are not finished on a dask.distributed cluster; returns one record per job.
 
     Without ``scheduler`` a LocalCluster is started: one worker per GPU when the jobs use CUDA
-    (``device_count``, default: the GPUs Warp sees), else ``workers`` CPU workers (default 2).
+    (``device_count`` of them, cuda:0 to cuda:N-1; default: every GPU Warp sees), else
+    ``workers`` CPU workers (default 2). ``record``: a JSON file for the records and
+    :func:`sweep_timing` (the makespan counts from this call, cluster start-up included); not
+    written when every job was already finished.
     """
     from distributed import Client, LocalCluster, as_completed
     from tqdm.auto import tqdm
 
+    started = time.time()
     _refuse_stale(jobs)
     todo = [job for job in jobs if not is_complete(job.path)]
     records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
@@ -293,16 +359,24 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
     cluster = None
     if scheduler is None:
         uses_cuda = any(job.params.device.startswith("cuda") for job in todo)
-        if uses_cuda and device_count is None:
+        if uses_cuda:
             from .device import available_devices
 
-            device_count = max(1, sum(d.startswith("cuda") for d in available_devices()))
+            gpus = sum(d.startswith("cuda") for d in available_devices())
+            if device_count is not None and not 1 <= device_count <= gpus:
+                raise ParameterError("gpus", f"1 to the {gpus} GPU(s) Warp sees", device_count)
+            device_count = device_count or max(1, gpus)
+        elif device_count is not None:
+            raise ParameterError("gpus", "CUDA jobs (device = \"cuda\"); CPU jobs take workers", device_count)
         n = device_count if uses_cuda else (workers or 2)
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     else:
         client = Client(scheduler)
     try:
+        if cluster is not None:
+            client.wait_for_workers(n)
+        names = sorted(str(w.get("name")) for w in client.scheduler_info(n_workers=-1)["workers"].values())
         futures = {client.submit(run_job, job, key=f"job-{job.name}", retries=retries, pure=False): job
                    for job in todo}
         failed = 0
@@ -319,8 +393,11 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
             bar.update(1)
             bar.set_postfix(done=done - failed, running=running, queued=len(todo) - done - running, failed=failed)
         bar.close()
+        finished = time.time()
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+    if record is not None:
+        _write_record(record, jobs, records, started, finished, names, "dask")
     return records

@@ -127,3 +127,27 @@ def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):
     assert len(own) == 2 and row["cpu_time"] == sum(own) > 0 and row["steps_mean"] == sum(events) / 2
     assert row["cpu_time"] <= row["solve_time"]  # one worker: the parts ran inside this process's time
     assert 0 < row["d_c"] < 0.4
+
+
+def test_sweep_scaling_script(tmp_path, capsys, monkeypatch):
+    """One worker, then two, on the same four jobs: the efficiency is the product of its two
+    factors, both runs did the same cell-steps, and a used work folder is refused."""
+    import pytest
+
+    pytest.importorskip("distributed")
+    campaign = tmp_path / "c.toml"
+    campaign.write_text('[campaign]\nname = "s"\nsamples = 4\nsamples_per_job = 1\n\n'
+                        '[base]\nrate = 2e-4\nd_max = 0.2\nchunk_steps = 100\nsnapshot_damages = []\n\n'
+                        '[grid]\nradius = [5]\n')
+    out = tmp_path / "scaling.json"
+    argv = [str(campaign), "--jobs", "s_*", "--workers", "2", "--work", str(tmp_path / "w"), "-o", str(out), "--quiet"]
+    printed = _run(SCRIPTS / "sweep_scaling.py", argv, capsys, monkeypatch)
+    assert "| 2 |" in printed and f"wrote {out}" in printed
+    r = json.loads(out.read_text())
+    assert r["workers"] == 2 and r["same_cell_steps"] and len(r["jobs"]) == 4 and r["devices_many"] == ["cpu"]
+    assert r["efficiency"] > 0 and abs(r["efficiency"] - r["busy_factor"] / r["job_slowdown"]) < 1e-9 * r["efficiency"]
+    assert r["timings"]["one"]["workers"] == 1 and r["timings"]["many"]["jobs_run"] == 4
+    monkeypatch.setattr(sys, "argv", ["sweep_scaling.py", *argv])
+    with pytest.raises(SystemExit) as exc:
+        runpy.run_path(str(SCRIPTS / "sweep_scaling.py"), run_name="__main__")
+    assert exc.value.code == 2 and "--work" in capsys.readouterr().err

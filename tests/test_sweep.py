@@ -228,3 +228,59 @@ def test_finished_files_of_other_parameters_are_stale(campaign, capsys):
     assert "move them away" in capsys.readouterr().err
     assert not jobs[1].path.exists()
 
+
+
+def test_sweep_timing_accounts_for_every_worker():
+    from shrinkwarp.sweep import sweep_timing
+
+    def job(name, worker, start, end, cell_steps):
+        return {"job": name, "status": "ran", "worker": worker, "device": "cuda:" + worker,
+                "started": start, "finished": end, "wall_time": end - start, "cell_steps": cell_steps}
+
+    records = [job("a", "0", 102.0, 110.0, 8e9), job("b", "0", 110.0, 118.0, 8e9), job("c", "1", 103.0, 111.0, 8e9),
+               {"job": "d", "status": "skipped"}, {"job": "e", "status": "failed", "error": "x"}]
+    t = sweep_timing(records, 100.0, 120.0, ["0", "1", "2"])  # worker 2 got no job
+    assert t["makespan"] == 20.0 and t["workers"] == 3 and (t["jobs_run"], t["jobs_skipped"], t["jobs_failed"]) == (2 + 1, 1, 1)
+    assert t["cell_steps"] == 24e9 and t["cell_steps_per_second"] == 24e9 / 20 and t["cell_steps_per_second_per_worker"] == 24e9 / 60
+    w0, w1, w2 = (t["per_worker"][k] for k in "012")
+    assert (w0["jobs"], w0["busy_time"], w0["busy_fraction"], w0["idle_before_first"], w0["idle_after_last"]) == (2, 16.0, 0.8, 2.0, 2.0)
+    assert (w1["busy_fraction"], w1["idle_before_first"], w1["idle_after_last"], w1["devices"]) == (0.4, 3.0, 9.0, ["cuda:1"])
+    assert (w2["jobs"], w2["busy_fraction"], w2["idle_before_first"]) == (0, 0.0, 20.0)
+    assert t["mean_busy_fraction"] == pytest.approx((0.8 + 0.4 + 0.0) / 3)
+
+
+def test_sweep_record_and_gpu_count(campaign, capsys, monkeypatch):
+    """--record writes each job's record and the timing of a 2-worker run; --gpus is checked
+    against the GPUs Warp sees and refused for CPU jobs and beside --workers / --serial."""
+    import json
+
+    from shrinkwarp import cli, device, sweep
+
+    record = campaign.parent / "record.json"
+    assert cli.main(["sweep", str(campaign), "--quiet", "--workers", "2", "--jobs", "t_radius5_*",
+                     "--record", str(record)]) == 0
+    assert capsys.readouterr().out.strip().endswith(f"wrote {record}")
+    data = json.loads(record.read_text())
+    t = data["timing"]
+    assert data["mode"] == "dask" and data["jobs"] == ["t_radius5_s00000", "t_radius5_s00002"]
+    assert t["workers"] == 2 and sorted(t["per_worker"]) == ["0", "1"] and t["jobs_run"] == 2
+    assert sum(w["jobs"] for w in t["per_worker"].values()) == 2 and t["cell_steps"] > 0
+    for r in data["records"]:
+        assert r["device"] == "cpu" and t["started"] <= r["started"] < r["finished"] <= t["finished"]
+    assert 0 < t["mean_busy_fraction"] < 1
+    # a rerun that has nothing to do keeps the record
+    before = record.read_text()
+    assert cli.main(["sweep", str(campaign), "--quiet", "--jobs", "t_radius5_*", "--record", str(record)]) == 0
+    assert record.read_text() == before and "wrote" not in capsys.readouterr().out
+    # --gpus: CPU jobs have none to use; more than Warp sees; beside --workers or --serial
+    assert cli.main(["sweep", str(campaign), "--quiet", "--gpus", "1"]) == 2
+    assert "CUDA jobs" in capsys.readouterr().err
+    for extra, named in ((["--gpus", "1", "--workers", "2"], "--gpus"), (["--gpus", "1", "--serial"], "--serial"),
+                         (["--gpus", "0"], "--gpus")):
+        assert cli.main(["sweep", str(campaign), "--quiet", *extra]) == 2
+        assert capsys.readouterr().err.startswith(f"shrinkwarp: error: {named}")
+    monkeypatch.setattr(device, "available_devices", lambda: ["cpu", "cuda:0", "cuda:1"])
+    cuda_jobs = [j.__class__(j.name, j.params.replace(device="cuda"), j.path, j.checkpoint_every)
+                 for j in expand_jobs(load_campaign(campaign), root=campaign.parent) if "radius6" in j.name]
+    with pytest.raises(ParameterError, match="1 to the 2 GPU"):
+        sweep.run_sweep(cuda_jobs, device_count=3, progress=False)

@@ -1,5 +1,6 @@
 """``shrinkwarp sweep --serial``: a campaign run in this process, where Dask is not installed."""
 
+import json
 import sys
 
 from shrinkwarp import cli
@@ -32,8 +33,12 @@ def test_serial_sweep_without_dask(tmp_path, capsys, monkeypatch):
     assert cli.main(["sweep", str(campaign), "--serial", "--workers", "2"]) == 2
     assert "--serial" in capsys.readouterr().err
     jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
-    assert cli.main(["sweep", str(campaign), "--serial", "--quiet", "--jobs", "t_radius5_*"]) == 0
-    assert capsys.readouterr().out.strip().endswith("2 jobs: 2 ran")
+    record = tmp_path / "record.json"
+    assert cli.main(["sweep", str(campaign), "--serial", "--quiet", "--jobs", "t_radius5_*", "--record", str(record)]) == 0
+    assert capsys.readouterr().out.strip().endswith("2 jobs: 2 ran\nwrote " + str(record))
+    timing = json.loads(record.read_text())["timing"]
+    assert list(timing["per_worker"]) == ["main"] and timing["per_worker"]["main"]["jobs"] == 2
+    assert 0 < timing["mean_busy_fraction"] <= 1 and timing["cell_steps"] > 0
     assert [is_complete(j.path) for j in jobs] == [True, True, False, False]
     assert cli.main(["sweep", str(campaign), "--serial", "--quiet", "--jobs", "t_radius5_*"]) == 0
     assert capsys.readouterr().out.strip().endswith("2 jobs: 2 skipped")

@@ -1,0 +1,124 @@
+"""Scaling of a sweep over several workers (issue 9): the same jobs on one worker, then on N.
+
+    python scripts/sweep_scaling.py scripts/paper_campaign.toml --jobs 'paper_adhesion5_radius60_*' \
+        --gpus 4 --work scaling_work -o scaling.json          # one worker per GPU, cuda:0 .. cuda:3
+    python scripts/sweep_scaling.py campaign.toml --workers 2 --work w -o s.json   # CPU jobs
+
+The slice runs twice in this process's lease, into WORK/one (one worker: cuda:0, or one CPU
+worker) and WORK/many (N workers), each on a fresh dask LocalCluster, with ``run_sweep``'s
+record. The scaling efficiency is E = T_1 / (N T_N), T the makespans (cluster start-up
+included), and it factors exactly into two parts (W the sum of the jobs' wall times, b the
+workers' mean busy fraction, T = W / (n b)):
+
+    E = (b_N / b_1) * (W_1 / W_N)
+
+b_N / b_1: time the N workers spent not running jobs (start-up, scheduling, the idle tail when
+the jobs do not divide evenly); W_1 / W_N: jobs running slower beside each other (shared host
+cores, memory, PCIe, file system). The jobs are deterministic, so both runs do the same
+cell-steps; the script checks that. Give the slice at least N jobs of similar size, and enough
+work for several minutes per worker, or start-up dominates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from shrinkwarp.params import ParameterError
+from shrinkwarp.sweep import expand_jobs, load_campaign, run_sweep
+
+
+def _jobs(campaign_path: Path, out: Path, patterns: list[str]):
+    import fnmatch
+
+    campaign = load_campaign(campaign_path)
+    campaign["campaign"]["output_dir"] = str(out.resolve())
+    jobs = expand_jobs(campaign, root=campaign_path.resolve().parent)
+    chosen = [j for j in jobs if any(fnmatch.fnmatchcase(j.name, p) for p in patterns)]
+    unmatched = [p for p in patterns if not any(fnmatch.fnmatchcase(j.name, p) for j in jobs)]
+    if unmatched or not chosen:
+        raise ParameterError("--jobs", f"patterns that each match a job of {campaign_path}", ", ".join(unmatched))
+    return chosen
+
+
+def scaling(one: dict, many: dict) -> dict:
+    """E and its two factors from the timings of the one-worker and the N-worker run."""
+    n = many["workers"]
+    walls = [sum(w["busy_time"] for w in t["per_worker"].values()) for t in (one, many)]
+    speedup = one["makespan"] / many["makespan"]
+    return {
+        "workers": n,
+        "makespan_one": one["makespan"], "makespan_many": many["makespan"], "speedup": speedup,
+        "efficiency": speedup / n,
+        "busy_fraction_one": one["mean_busy_fraction"], "busy_fraction_many": many["mean_busy_fraction"],
+        "busy_factor": many["mean_busy_fraction"] / one["mean_busy_fraction"],
+        "job_wall_one": walls[0], "job_wall_many": walls[1], "job_slowdown": walls[1] / walls[0],
+        "cell_steps_per_second_one": one["cell_steps_per_second"],
+        "cell_steps_per_second_per_worker_many": many["cell_steps_per_second_per_worker"],
+        "startup_many": min(w["idle_before_first"] for w in many["per_worker"].values()),
+        "mean_idle_before_first_many": sum(w["idle_before_first"] for w in many["per_worker"].values()) / n,
+        "mean_idle_after_last_many": sum(w["idle_after_last"] for w in many["per_worker"].values()) / n,
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("campaign", type=Path)
+    parser.add_argument("--jobs", required=True, help="comma-separated shell patterns of job names (the slice)")
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--gpus", type=int, help="CUDA jobs: N workers, one per GPU")
+    group.add_argument("--workers", type=int, help="CPU jobs: N CPU workers")
+    parser.add_argument("--work", type=Path, required=True, help="folder for the two runs' job files (new or empty)")
+    parser.add_argument("-o", "--output", type=Path, default=Path("sweep_scaling.json"))
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    n = args.gpus if args.gpus is not None else args.workers
+    try:
+        if n is None or n < 2:
+            raise ParameterError("--gpus/--workers", "an integer >= 2 (the one-worker run is made anyway)", n)
+        if args.work.exists() and any(args.work.iterdir()):
+            raise ParameterError("--work", "a new or empty folder (finished jobs would be skipped, not timed)",
+                                 str(args.work))
+        patterns = [p.strip() for p in args.jobs.split(",") if p.strip()]
+        runs = {}
+        for label, count in (("one", 1), ("many", n)):
+            jobs = _jobs(args.campaign, args.work / label, patterns)
+            if not args.quiet:
+                print(f"{label}: {len(jobs)} jobs on {count} worker(s)", file=sys.stderr)
+            record = args.work / label / "record.json"
+            sizes = {"device_count": count} if args.gpus is not None else {"workers": count}
+            run_sweep(jobs, progress=not args.quiet, record=record, **sizes)
+            runs[label] = json.loads(record.read_text())
+    except ParameterError as exc:
+        print(f"sweep_scaling: error: {exc}", file=sys.stderr)
+        return 2
+    failed = [r["job"] for run in runs.values() for r in run["records"] if r["status"] == "failed"]
+    if failed:
+        print(f"sweep_scaling: jobs failed, no scaling computed: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    one, many = runs["one"]["timing"], runs["many"]["timing"]
+    result = scaling(one, many)
+    result["same_cell_steps"] = one["cell_steps"] == many["cell_steps"]
+    result["jobs"] = runs["many"]["jobs"]
+    result["devices_many"] = sorted({d for w in many["per_worker"].values() for d in w["devices"]})
+    result["campaign"] = str(args.campaign)
+    result["timings"] = {"one": one, "many": many}
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"| workers | makespan 1 / N (s) | speed-up | efficiency | busy fraction 1 / N | job slowdown | "
+          f"idle before first / after last (s, mean) |\n| --- | --- | --- | --- | --- | --- | --- |\n"
+          f"| {n} | {result['makespan_one']:.1f} / {result['makespan_many']:.1f} | {result['speedup']:.2f} | "
+          f"{result['efficiency']:.1%} | {result['busy_fraction_one']:.3f} / {result['busy_fraction_many']:.3f} | "
+          f"{result['job_slowdown']:.3f} | {result['mean_idle_before_first_many']:.1f} / "
+          f"{result['mean_idle_after_last_many']:.1f} |")
+    if not result["same_cell_steps"]:
+        print("sweep_scaling: the two runs did different cell-steps (not the same jobs?)", file=sys.stderr)
+        return 1
+    print(f"wrote {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
