@@ -16,7 +16,9 @@ b_N / b_1: time the N workers spent not running jobs (start-up, scheduling, the 
 the jobs do not divide evenly); W_1 / W_N: jobs running slower beside each other (shared host
 cores, memory, PCIe, file system). The jobs are deterministic, so both runs do the same
 cell-steps; the script checks that. Give the slice at least N jobs of similar size, and enough
-work for several minutes per worker, or start-up dominates.
+work for several minutes per worker, or start-up dominates. Where one call may not run that long,
+``--phase one`` and then ``--phase many`` (same WORK, same machine) make the two runs separately;
+the second writes the result.
 """
 
 from __future__ import annotations
@@ -72,18 +74,29 @@ def main(argv=None) -> int:
     group.add_argument("--workers", type=int, help="CPU jobs: N CPU workers")
     parser.add_argument("--work", type=Path, required=True, help="folder for the two runs' job files (new or empty)")
     parser.add_argument("-o", "--output", type=Path, default=Path("sweep_scaling.json"))
+    parser.add_argument("--phase", choices=("both", "one", "many"), default="both",
+                        help="run both, or only the one-worker run, or only the N-worker run (then the result)")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     n = args.gpus if args.gpus is not None else args.workers
     try:
         if n is None or n < 2:
             raise ParameterError("--gpus/--workers", "an integer >= 2 (the one-worker run is made anyway)", n)
-        if args.work.exists() and any(args.work.iterdir()):
-            raise ParameterError("--work", "a new or empty folder (finished jobs would be skipped, not timed)",
-                                 str(args.work))
+        todo = {"both": ("one", "many"), "one": ("one",), "many": ("many",)}[args.phase]
+        for label in todo:
+            if (args.work / label).exists() and any((args.work / label).iterdir()):
+                raise ParameterError("--work", "a folder without this run's job files (finished jobs would be "
+                                     "skipped, not timed)", str(args.work / label))
+        if args.phase == "many" and not (args.work / "one" / "record.json").is_file():
+            raise ParameterError("--phase", "many after a finished --phase one in the same --work",
+                                 str(args.work / "one" / "record.json"))
         patterns = [p.strip() for p in args.jobs.split(",") if p.strip()]
         runs = {}
+        if args.phase == "many":
+            runs["one"] = json.loads((args.work / "one" / "record.json").read_text())
         for label, count in (("one", 1), ("many", n)):
+            if label not in todo:
+                continue
             jobs = _jobs(args.campaign, args.work / label, patterns)
             if not args.quiet:
                 print(f"{label}: {len(jobs)} jobs on {count} worker(s)", file=sys.stderr)
@@ -95,6 +108,12 @@ def main(argv=None) -> int:
         print(f"sweep_scaling: error: {exc}", file=sys.stderr)
         return 2
     failed = [r["job"] for run in runs.values() for r in run["records"] if r["status"] == "failed"]
+    if args.phase == "one" and not failed:
+        print(f"wrote {args.work / 'one' / 'record.json'} (the one-worker run; now --phase many)")
+        return 0
+    if runs["one"]["jobs"] != runs["many"]["jobs"] and not failed:
+        print("sweep_scaling: the two runs ran different jobs (another --jobs?)", file=sys.stderr)
+        return 2
     if failed:
         print(f"sweep_scaling: jobs failed, no scaling computed: {', '.join(failed)}", file=sys.stderr)
         return 1

@@ -147,7 +147,19 @@ def test_sweep_scaling_script(tmp_path, capsys, monkeypatch):
     assert r["workers"] == 2 and r["same_cell_steps"] and len(r["jobs"]) == 4 and r["devices_many"] == ["cpu"]
     assert r["efficiency"] > 0 and abs(r["efficiency"] - r["busy_factor"] / r["job_slowdown"]) < 1e-9 * r["efficiency"]
     assert r["timings"]["one"]["workers"] == 1 and r["timings"]["many"]["jobs_run"] == 4
-    monkeypatch.setattr(sys, "argv", ["sweep_scaling.py", *argv])
-    with pytest.raises(SystemExit) as exc:
-        runpy.run_path(str(SCRIPTS / "sweep_scaling.py"), run_name="__main__")
-    assert exc.value.code == 2 and "--work" in capsys.readouterr().err
+
+
+    def refused(args, flag):
+        monkeypatch.setattr(sys, "argv", ["sweep_scaling.py", *args])
+        with pytest.raises(SystemExit) as exc:
+            runpy.run_path(str(SCRIPTS / "sweep_scaling.py"), run_name="__main__")
+        assert exc.value.code == 2 and flag in capsys.readouterr().err
+
+    refused(argv, "--work")  # its job files are there: they would be skipped, not timed
+    # the two runs in two calls: --phase many needs a finished --phase one in the same folder
+    split = [str(campaign), "--jobs", "s_*", "--workers", "2", "--work", str(tmp_path / "w2"), "-o", str(out), "--quiet"]
+    refused([*split, "--phase", "many"], "--phase")
+    assert "now --phase many" in _run(SCRIPTS / "sweep_scaling.py", [*split, "--phase", "one"], capsys, monkeypatch)
+    assert f"wrote {out}" in _run(SCRIPTS / "sweep_scaling.py", [*split, "--phase", "many"], capsys, monkeypatch)
+    r = json.loads(out.read_text())
+    assert r["same_cell_steps"] and r["timings"]["one"]["workers"] == 1 and r["timings"]["many"]["workers"] == 2
