@@ -15,7 +15,9 @@ workers' mean busy fraction, T = W / (n b)):
 b_N / b_1: time the N workers spent not running jobs (start-up, scheduling, the idle tail when
 the jobs do not divide evenly); W_1 / W_N: jobs running slower beside each other (shared host
 cores, memory, PCIe, file system). The jobs are deterministic, so both runs do the same
-cell-steps; the script checks that. Give the slice at least N jobs of similar size, and enough
+cell-steps; the script checks that. A tiny run first fills Warp's kernel cache, so that neither
+run pays the compile (each worker's loading of the cached modules stays in). A failed job's
+attempts count as idle time; the script computes nothing when a job failed. Give the slice at least N jobs of similar size, and enough
 work for several minutes per worker, or start-up dominates. Where one call may not run that long,
 ``--phase one`` and then ``--phase many`` (same WORK, same machine) make the two runs separately;
 the second writes the result.
@@ -45,8 +47,30 @@ def _jobs(campaign_path: Path, out: Path, patterns: list[str]):
     return chosen
 
 
+def warm_up(job, work: Path) -> float:
+    """A tiny run of the slice's kind on its first device, so that Warp's kernel cache on disk is
+    filled before anything is timed (a cold cache would make the one-worker run pay the compile
+    and overstate E); returns its wall time. Each worker process still loads the modules from
+    the cache when its first job starts, which is part of the sweep's cost and stays in."""
+    import time
+
+    from shrinkwarp.run import run_ensemble
+
+    p = job.params
+    device = "cuda:0" if p.device.startswith("cuda") else p.device
+    params = p.replace(radius=4.0, samples=1, first_sample=0, d_max=0.05, rate=max(p.rate, 1e-3),
+                       snapshot_damages=(), device=device)
+    path = work / "warmup.h5"
+    start = time.perf_counter()
+    run_ensemble(params, path, progress=False)
+    path.unlink()
+    return time.perf_counter() - start
+
+
 def scaling(one: dict, many: dict) -> dict:
     """E and its two factors from the timings of the one-worker and the N-worker run."""
+    if one["workers"] != 1:
+        raise ValueError(f"the one-worker run had {one['workers']} workers")
     n = many["workers"]
     walls = [sum(w["busy_time"] for w in t["per_worker"].values()) for t in (one, many)]
     speedup = one["makespan"] / many["makespan"]
@@ -91,13 +115,25 @@ def main(argv=None) -> int:
             raise ParameterError("--phase", "many after a finished --phase one in the same --work",
                                  str(args.work / "one" / "record.json"))
         patterns = [p.strip() for p in args.jobs.split(",") if p.strip()]
+        slices = {label: _jobs(args.campaign, args.work / label, patterns) for label in todo}
         runs = {}
-        if args.phase == "many":
+        if args.phase == "many":  # the N-worker run must time what the one-worker run timed
             runs["one"] = json.loads((args.work / "one" / "record.json").read_text())
+            names = [j.name for j in slices["many"]]
+            if runs["one"]["jobs"] != names:
+                raise ParameterError("--jobs", "the jobs of --phase one", f"{len(names)} jobs, "
+                                     f"not the {len(runs['one']['jobs'])} of {args.work / 'one' / 'record.json'}")
+            devices = {r.get("device", "") for r in runs["one"]["records"]}
+            if any(d.startswith("cuda") != (args.gpus is not None) for d in devices):
+                raise ParameterError("--gpus/--workers", "the kind of --phase one", ", ".join(sorted(devices)))
+        warmup = None
+        if "one" in todo:
+            args.work.mkdir(parents=True, exist_ok=True)
+            warmup = warm_up(slices["one"][0], args.work)
         for label, count in (("one", 1), ("many", n)):
             if label not in todo:
                 continue
-            jobs = _jobs(args.campaign, args.work / label, patterns)
+            jobs = slices[label]
             if not args.quiet:
                 print(f"{label}: {len(jobs)} jobs on {count} worker(s)", file=sys.stderr)
             record = args.work / label / "record.json"
@@ -108,21 +144,22 @@ def main(argv=None) -> int:
         print(f"sweep_scaling: error: {exc}", file=sys.stderr)
         return 2
     failed = [r["job"] for run in runs.values() for r in run["records"] if r["status"] == "failed"]
-    if args.phase == "one" and not failed:
-        print(f"wrote {args.work / 'one' / 'record.json'} (the one-worker run; now --phase many)")
-        return 0
-    if runs["one"]["jobs"] != runs["many"]["jobs"] and not failed:
-        print("sweep_scaling: the two runs ran different jobs (another --jobs?)", file=sys.stderr)
-        return 2
     if failed:
         print(f"sweep_scaling: jobs failed, no scaling computed: {', '.join(failed)}", file=sys.stderr)
         return 1
+    if args.phase == "one":
+        print(f"wrote {args.work / 'one' / 'record.json'} (the one-worker run; now --phase many)")
+        return 0
     one, many = runs["one"]["timing"], runs["many"]["timing"]
+    if one["cell_steps"] != many["cell_steps"]:
+        print(f"sweep_scaling: the two runs did different cell-steps ({one['cell_steps']} and "
+              f"{many['cell_steps']}): not the same jobs, or a job resumed; nothing written", file=sys.stderr)
+        return 1
     result = scaling(one, many)
-    result["same_cell_steps"] = one["cell_steps"] == many["cell_steps"]
     result["jobs"] = runs["many"]["jobs"]
     result["devices_many"] = sorted({d for w in many["per_worker"].values() for d in w["devices"]})
     result["campaign"] = str(args.campaign)
+    result["warmup_time"] = warmup  # this call's warm-up (None in --phase many)
     result["timings"] = {"one": one, "many": many}
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=1) + "\n")
@@ -132,9 +169,6 @@ def main(argv=None) -> int:
           f"{result['efficiency']:.1%} | {result['busy_fraction_one']:.3f} / {result['busy_fraction_many']:.3f} | "
           f"{result['job_slowdown']:.3f} | {result['mean_idle_before_first_many']:.1f} / "
           f"{result['mean_idle_after_last_many']:.1f} |")
-    if not result["same_cell_steps"]:
-        print("sweep_scaling: the two runs did different cell-steps (not the same jobs?)", file=sys.stderr)
-        return 1
     print(f"wrote {args.output}")
     return 0
 

@@ -156,10 +156,11 @@ def _emptiest_corners(ax, curves, preferred: str):
     """The corners of ``ax`` ordered by how much of ``curves`` ((x, y) pairs in data coordinates,
     with the axes' limits and scales already set) they cover, fewest first, ``preferred`` first
     among equals: where an inset hides the least of the curves. What a corner covers is the length
-    of line inside it (in axes coordinates, each segment sampled every 0.005; a point with no
-    segment, a token 1e-6), so a long jump of a step-like curve counts as much as many short steps
-    and a finely sampled stretch no more than a coarse one, and a point that a log axis cannot show
-    (or a NaN) breaks the line instead of being bridged."""
+    of line inside it (in axes coordinates, each segment sampled every 0.005, at most 2,000 times,
+    so a segment reaching far outside the axes is sampled more coarsely), plus a token 1e-6 per
+    point (so that points without segments still count), so a long jump of a step-like curve
+    counts as much as many short steps and a finely sampled stretch no more than a coarse one; a
+    point that a log axis cannot show (or a NaN) breaks the line instead of being bridged."""
     ax.get_xlim(), ax.get_ylim()  # settle a pending autoscale, which transData does not do
     to_axes = ax.transData + ax.transAxes.inverted()
     spacing = 0.005
@@ -177,7 +178,7 @@ def _emptiest_corners(ax, curves, preferred: str):
         both = ok[:-1] & ok[1:]
         a, b = xy[:-1][both], xy[1:][both]
         length = np.hypot(*(b - a).T)
-        n = np.maximum(1, np.ceil(length / spacing)).astype(int)
+        n = np.clip(np.ceil(length / spacing), 1, 2000).astype(int)
         seg = np.repeat(np.arange(len(a)), n)
         t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n) + 0.5) / n[seg]
         samples.append(a[seg] + t[:, None] * (b - a)[seg])

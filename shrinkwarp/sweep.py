@@ -14,7 +14,8 @@ one big run)::
 
     [base]                   # any Params field
     rate = 1e-5
-    device = "cuda"          # "cuda": each worker uses its own GPU (worker k -> cuda:k)
+    device = "cuda"          # "cuda": each worker its own GPU (worker k -> cuda:k; cuda:0 where a
+                             # worker sees one GPU, e.g. pinned by CUDA_VISIBLE_DEVICES)
 
     [grid]                   # lists; every combination is a grid point
     radius = [30, 60]
@@ -44,7 +45,7 @@ from pathlib import Path
 
 from .params import PARAM_NAMES, Params, ParameterError, read_toml
 
-__all__ = ["Job", "load_campaign", "expand_jobs", "run_job", "run_serial", "run_sweep", "sweep_timing"]
+__all__ = ["Job", "cuda_device_for", "expand_jobs", "load_campaign", "run_job", "run_serial", "run_sweep", "sweep_timing"]
 
 
 @dataclass(frozen=True)
@@ -228,14 +229,18 @@ def run_job(job: Job) -> dict:
         return {"job": job.name, "status": "skipped"}
     params = job.params
     if params.device == "cuda":
-        params = params.replace(device=f"cuda:{_worker_index()}")
+        params = params.replace(device=_worker_cuda_device())
     job.path.parent.mkdir(parents=True, exist_ok=True)
     resume = checkpoint_path(job.path).is_file()
     started = time.time()
     summary = run_ensemble(params, job.path, progress=False, checkpoint_every=job.checkpoint_every, resume=resume)
-    return {"job": job.name, "status": "resumed" if resume else "ran", "wall_time": summary.wall_time,
-            "solve_time": summary.solve_time, "cell_steps": round(summary.cell_steps_per_second * summary.solve_time),
-            "device": params.device, "worker": _worker_name(), "started": started, "finished": time.time()}
+    finished = time.time()
+    # wall_time, solve_time and cell_steps are this call's (a resumed job's earlier attempts are
+    # in run_wall_time, the run file's total)
+    return {"job": job.name, "status": "resumed" if resume else "ran", "wall_time": finished - started,
+            "run_wall_time": summary.wall_time, "solve_time": summary.solve_time,
+            "cell_steps": round(summary.cell_steps_per_second * summary.solve_time),
+            "device": params.device, "worker": _worker_name(), "started": started, "finished": finished}
 
 
 def _worker_name() -> str:
@@ -247,11 +252,26 @@ def _worker_name() -> str:
         return "main"  # not on a Dask worker: --serial
 
 
-def _worker_index() -> int:
+def _worker_cuda_device() -> str:
+    """The GPU of this worker for a job with device "cuda": cuda:0 where the process sees one GPU
+    (a worker pinned by CUDA_VISIBLE_DEVICES, as dask-cuda does, or a one-GPU machine), else
+    cuda:k for the worker named k (the LocalCluster of run_sweep), modulo the GPUs seen; a worker
+    whose name is not an integer gets cuda:0."""
+    import warp as wp
+
+    from .device import init_warp
+
+    init_warp()
+    return cuda_device_for(_worker_name(), wp.get_cuda_device_count())
+
+
+def cuda_device_for(worker_name: str, gpus: int) -> str:
+    """See :func:`_worker_cuda_device` (pure, for tests)."""
     try:
-        return int(_worker_name())
+        index = int(worker_name)
     except ValueError:
-        return 0
+        index = 0
+    return f"cuda:{index % gpus}" if gpus > 1 else "cuda:0"
 
 
 def sweep_timing(records: list[dict], started: float, finished: float, workers: list[str]) -> dict:
@@ -259,7 +279,9 @@ def sweep_timing(records: list[dict], started: float, finished: float, workers: 
     the sweep's own start and end: the makespan; cell-steps per second in all and per worker; per
     worker its jobs, busy time (the sum of its jobs' wall times) and busy fraction of the makespan,
     idle time before its first job (cluster and worker start-up, scheduling) and after its last
-    (load imbalance at the end). A worker that ran no job counts as idle throughout."""
+    (load imbalance at the end). A worker that ran no job counts as idle throughout; the attempts
+    of a job that failed (and its retries) count as idle time too. The times are the workers' host
+    clocks: on a scheduler spanning several hosts, clock offsets go into the idle times."""
     makespan = finished - started
     ran = [r for r in records if r["status"] in ("ran", "resumed")]
     per = {}
@@ -296,7 +318,7 @@ def _write_record(path, jobs, records, started, finished, workers, mode) -> None
     data = {"mode": mode, "version": __version__, "jobs": [j.name for j in jobs], "records": records,
             "timing": sweep_timing(records, started, finished, workers)}
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1, default=str) + "\n")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
     tmp.replace(path)
 
 
@@ -364,10 +386,12 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
 
             gpus = sum(d.startswith("cuda") for d in available_devices())
             if device_count is not None and not 1 <= device_count <= gpus:
-                raise ParameterError("gpus", f"1 to the {gpus} GPU(s) Warp sees", device_count)
+                seen = f"1 to the {gpus} GPU(s) Warp sees" if gpus else "a GPU, and Warp sees none here"
+                raise ParameterError("--gpus", seen, device_count)
             device_count = device_count or max(1, gpus)
         elif device_count is not None:
-            raise ParameterError("gpus", "CUDA jobs (device = \"cuda\"); CPU jobs take workers", device_count)
+            raise ParameterError("--gpus", "CUDA jobs only: these run on the CPU (size them with --workers)",
+                                 device_count)
         n = device_count if uses_cuda else (workers or 2)
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)

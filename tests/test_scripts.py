@@ -144,10 +144,15 @@ def test_sweep_scaling_script(tmp_path, capsys, monkeypatch):
     printed = _run(SCRIPTS / "sweep_scaling.py", argv, capsys, monkeypatch)
     assert "| 2 |" in printed and f"wrote {out}" in printed
     r = json.loads(out.read_text())
-    assert r["workers"] == 2 and r["same_cell_steps"] and len(r["jobs"]) == 4 and r["devices_many"] == ["cpu"]
-    assert r["efficiency"] > 0 and abs(r["efficiency"] - r["busy_factor"] / r["job_slowdown"]) < 1e-9 * r["efficiency"]
-    assert r["timings"]["one"]["workers"] == 1 and r["timings"]["many"]["jobs_run"] == 4
-
+    one, many = r["timings"]["one"], r["timings"]["many"]
+    assert r["workers"] == 2 and len(r["jobs"]) == 4 and r["devices_many"] == ["cpu"] and r["warmup_time"] > 0
+    assert one["workers"] == 1 and one["jobs_run"] == many["jobs_run"] == 4 and one["cell_steps"] == many["cell_steps"]
+    assert r["efficiency"] == pytest.approx(one["makespan"] / (2 * many["makespan"]))
+    for label, t in (("one", one), ("many", many)):  # every job inside the makespan, its time counted
+        records = json.loads((tmp_path / "w" / label / "record.json").read_text())["records"]
+        assert all(t["started"] <= x["started"] < x["finished"] <= t["finished"] for x in records)
+        assert sum(w["busy_time"] for w in t["per_worker"].values()) == pytest.approx(sum(x["wall_time"] for x in records))
+        assert 0 < t["mean_busy_fraction"] <= 1
 
     def refused(args, flag):
         monkeypatch.setattr(sys, "argv", ["sweep_scaling.py", *args])
@@ -162,4 +167,22 @@ def test_sweep_scaling_script(tmp_path, capsys, monkeypatch):
     assert "now --phase many" in _run(SCRIPTS / "sweep_scaling.py", [*split, "--phase", "one"], capsys, monkeypatch)
     assert f"wrote {out}" in _run(SCRIPTS / "sweep_scaling.py", [*split, "--phase", "many"], capsys, monkeypatch)
     r = json.loads(out.read_text())
-    assert r["same_cell_steps"] and r["timings"]["one"]["workers"] == 1 and r["timings"]["many"]["workers"] == 2
+    assert r["timings"]["one"]["workers"] == 1 and r["timings"]["many"]["workers"] == 2 and r["warmup_time"] is None
+    # --phase many with other jobs than phase one's is refused before it runs anything
+    (tmp_path / "w3").mkdir()
+    (tmp_path / "w3" / "one").symlink_to(tmp_path / "w2" / "one")
+    refused([*split[:2], "s_radius5_s00000", *split[3:6], str(tmp_path / "w3"), *split[7:], "--phase", "many"], "--jobs")
+    assert not (tmp_path / "w3" / "many").exists()
+    # a failed job: no result, in either phase
+    from shrinkwarp import sweep
+
+    def failing(jobs, *, record, **kw):
+        records = [{"job": j.name, "status": "failed", "error": "boom"} for j in jobs]
+        sweep._write_record(record, jobs, records, 0.0, 1.0, ["0"], "dask")
+        return records
+
+    monkeypatch.setattr(sweep, "run_sweep", failing)
+    monkeypatch.setattr(sys, "argv", ["sweep_scaling.py", *split[:6], str(tmp_path / "w4"), *split[7:], "--phase", "one"])
+    with pytest.raises(SystemExit) as exc:
+        runpy.run_path(str(SCRIPTS / "sweep_scaling.py"), run_name="__main__")
+    assert exc.value.code == 1 and "jobs failed" in capsys.readouterr().err

@@ -45,3 +45,34 @@ def test_serial_sweep_without_dask(tmp_path, capsys, monkeypatch):
     campaign.write_text(CAMPAIGN.replace("d_max = 0.25", "d_max = 0.3"))
     assert cli.main(["sweep", str(campaign), "--serial", "--quiet"]) == 2
     assert "move them away" in capsys.readouterr().err and not jobs[2].path.exists()
+
+
+def test_a_resumed_job_records_this_calls_time(tmp_path, monkeypatch):
+    """The run file's wall time of a resumed job includes its earlier attempts; the job record's
+    wall_time (which the busy fractions add up) is this call's only."""
+    import time
+
+    from shrinkwarp import run
+    from shrinkwarp.sweep import run_job
+
+    campaign = tmp_path / "campaign.toml"
+    campaign.write_text(CAMPAIGN)
+    job = expand_jobs(load_campaign(campaign), root=campaign.parent)[0]
+    job.path.parent.mkdir(parents=True)
+    run.checkpoint_path(job.path).write_text("")  # a checkpoint there: the job resumes
+
+    class Summary:
+        wall_time, solve_time, cell_steps_per_second = 500.0, 0.05, 2e6  # 500 s: earlier attempts included
+
+    monkeypatch.setattr(run, "run_ensemble", lambda *a, **k: time.sleep(0.1) or Summary())
+    r = run_job(job)
+    assert r["status"] == "resumed" and r["run_wall_time"] == 500.0 and r["cell_steps"] == 100000
+    assert 0.1 <= r["wall_time"] == r["finished"] - r["started"] < 5
+
+
+def test_the_gpu_of_a_worker():
+    from shrinkwarp.sweep import cuda_device_for
+
+    assert [cuda_device_for(name, 4) for name in ("0", "3", "5")] == ["cuda:0", "cuda:3", "cuda:1"]
+    # one GPU seen (a worker pinned by CUDA_VISIBLE_DEVICES): cuda:0 whatever its name
+    assert cuda_device_for("2", 1) == "cuda:0" and cuda_device_for("tcp://10.0.0.1:4242", 4) == "cuda:0"
