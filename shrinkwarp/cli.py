@@ -441,7 +441,7 @@ def _cmd_sweep(args) -> int:
             eta = f", ~{cost / rate:.0f} s" if rate else ""
             print(f"{job.name}: R = {p.radius:g}, adhesion = {p.adhesion:g}, realisations "
                   f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device}, ~{cost:.2g} cell-steps{eta} "
-                  f"-> {job.path} [{f'stale: {stale}' if stale else 'done' if done else 'to run'}]")
+                  f"-> {job.path} [{f'stale: {stale}' if stale else 'done' if done else _to_do(job)}]")
         left = sum(not is_complete(j.path) for j in jobs)
         summary = f"{len(jobs)} jobs, {left} to run, ~{total:.3g} cell-steps"
         if rate:
@@ -464,6 +464,13 @@ def _cmd_sweep(args) -> int:
     if args.record is not None and any(r["status"] != "skipped" for r in records):
         print(f"wrote {args.record}")
     return 1 if counts.get("failed") else 0
+
+
+def _to_do(job) -> str:
+    """A dry run's word for an unfinished job: whether it starts afresh or resumes a checkpoint."""
+    from .run import checkpoint_path
+
+    return "to resume from its checkpoint" if checkpoint_path(job.path).is_file() else "to run"
 
 
 def _throughput(text):

@@ -143,6 +143,15 @@ def test_dry_run_estimates_time(campaign, capsys):
     assert len(out) == 5 and out[-1].startswith("4 jobs, 4 to run") and "h of one worker" in out[-1]
     assert all("cell-steps" in line and "[to run]" in line for line in out[:4])
     assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "fast"]) == 2
+    # a job with a checkpoint (an interrupted piece of a campaign) is said to resume
+    job = expand_jobs(load_campaign(campaign), root=campaign.parent)[1]
+    job.path.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint_path(job.path).write_text("")
+    capsys.readouterr()
+    assert cli.main(["sweep", str(campaign), "--dry-run"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1].startswith(job.name) and out[1].endswith("[to resume from its checkpoint]")
+    assert out[0].endswith("[to run]") and out[-1].startswith("4 jobs, 4 to run")
 
 
 def test_a_slice_of_the_jobs(campaign, capsys, monkeypatch):
