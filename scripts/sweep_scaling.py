@@ -159,6 +159,8 @@ def main(argv=None) -> int:
     result["jobs"] = runs["many"]["jobs"]
     result["devices_many"] = sorted({d for w in many["per_worker"].values() for d in w["devices"]})
     result["campaign"] = str(args.campaign)
+    result["campaign_toml"] = args.campaign.read_text()  # the parameters of the jobs timed
+    result["version"] = runs["many"]["version"]
     result["warmup_time"] = warmup  # this call's warm-up (None in --phase many)
     result["timings"] = {"one": one, "many": many}
     args.output.parent.mkdir(parents=True, exist_ok=True)

@@ -146,6 +146,7 @@ def test_sweep_scaling_script(tmp_path, capsys, monkeypatch):
     r = json.loads(out.read_text())
     one, many = r["timings"]["one"], r["timings"]["many"]
     assert r["workers"] == 2 and len(r["jobs"]) == 4 and r["devices_many"] == ["cpu"] and r["warmup_time"] > 0
+    assert r["campaign_toml"] == campaign.read_text()
     assert one["workers"] == 1 and one["jobs_run"] == many["jobs_run"] == 4 and one["cell_steps"] == many["cell_steps"]
     assert r["efficiency"] == pytest.approx(one["makespan"] / (2 * many["makespan"]))
     for label, t in (("one", one), ("many", many)):  # every job inside the makespan, its time counted
