@@ -17,10 +17,10 @@ the jobs do not divide evenly); W_1 / W_N: jobs running slower beside each other
 cores, memory, PCIe, file system). The jobs are deterministic, so both runs do the same
 cell-steps; the script checks that. A tiny run first fills Warp's kernel cache, so that neither
 run pays the compile (each worker's loading of the cached modules stays in). A failed job's
-attempts count as idle time; the script computes nothing when a job failed. Give the slice at least N jobs of similar size, and enough
-work for several minutes per worker, or start-up dominates. Where one call may not run that long,
-``--phase one`` and then ``--phase many`` (same WORK, same machine) make the two runs separately;
-the second writes the result.
+attempts count as idle time; the script computes nothing when a job failed. Give the slice at
+least N jobs of similar size, and enough work for several minutes per worker, or start-up
+dominates. Where one call may not run that long, ``--phase one`` and then ``--phase many`` (same
+WORK, same machine) make the two runs separately; the second writes the result.
 """
 
 from __future__ import annotations

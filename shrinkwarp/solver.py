@@ -198,8 +198,9 @@ class Solver:
         A tqdm bar shows how far the ensemble is towards its stop (:func:`stop_progress`: each
         realisation the nearer of d_max and eps_max, a stopped one done, averaged), so its
         remaining time is an estimate of the run's; beside it the step, the shrinkage strain of the
-        slowest running realisation and the mean damage. ``on_chunk(counters)`` is called after every chunk with the
-        per-sample counters (for checkpoints and messages); if it returns True the run stops.
+        slowest running realisation and the mean damage. ``on_chunk(counters)`` is called after
+        every chunk with the per-sample counters (for checkpoints and messages); if it returns
+        True the run stops.
         Returns wall time, steps taken and useful cell-steps per second of this call.
         """
         from tqdm.auto import tqdm
