@@ -31,20 +31,13 @@ import sys
 from pathlib import Path
 
 from shrinkwarp.params import ParameterError
-from shrinkwarp.sweep import expand_jobs, load_campaign, run_sweep
+from shrinkwarp.sweep import expand_jobs, load_campaign, run_sweep, select_jobs
 
 
-def _jobs(campaign_path: Path, out: Path, patterns: list[str]):
-    import fnmatch
-
+def _jobs(campaign_path: Path, out: Path, patterns: str):
     campaign = load_campaign(campaign_path)
     campaign["campaign"]["output_dir"] = str(out.resolve())
-    jobs = expand_jobs(campaign, root=campaign_path.resolve().parent)
-    chosen = [j for j in jobs if any(fnmatch.fnmatchcase(j.name, p) for p in patterns)]
-    unmatched = [p for p in patterns if not any(fnmatch.fnmatchcase(j.name, p) for j in jobs)]
-    if unmatched or not chosen:
-        raise ParameterError("--jobs", f"patterns that each match a job of {campaign_path}", ", ".join(unmatched))
-    return chosen
+    return select_jobs(expand_jobs(campaign, root=campaign_path.resolve().parent), patterns, str(campaign_path))
 
 
 def warm_up(job, work: Path) -> float:
@@ -114,8 +107,7 @@ def main(argv=None) -> int:
         if args.phase == "many" and not (args.work / "one" / "record.json").is_file():
             raise ParameterError("--phase", "many after a finished --phase one in the same --work",
                                  str(args.work / "one" / "record.json"))
-        patterns = [p.strip() for p in args.jobs.split(",") if p.strip()]
-        slices = {label: _jobs(args.campaign, args.work / label, patterns) for label in todo}
+        slices = {label: _jobs(args.campaign, args.work / label, args.jobs) for label in todo}
         runs = {}
         if args.phase == "many":  # the N-worker run must time what the one-worker run timed
             runs["one"] = json.loads((args.work / "one" / "record.json").read_text())

@@ -418,14 +418,9 @@ def _cmd_sweep(args) -> int:
         raise ParameterError("--gpus", "no --scheduler or --workers beside it (it sizes the local cluster)", given)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
     if args.jobs is not None:
-        import fnmatch
+        from .sweep import select_jobs
 
-        patterns = [x.strip() for x in args.jobs.split(",") if x.strip()]
-        unmatched = [pat for pat in patterns if not any(fnmatch.fnmatchcase(j.name, pat) for j in jobs)]
-        if unmatched or not patterns:  # a typo in one pattern would silently drop part of the slice
-            raise ParameterError("--jobs", f"patterns that each match a job of {args.campaign} (see --dry-run)",
-                                 ", ".join(unmatched) or args.jobs)
-        jobs = [j for j in jobs if any(fnmatch.fnmatchcase(j.name, pat) for pat in patterns)]
+        jobs = select_jobs(jobs, args.jobs, f"{args.campaign} (see --dry-run)")
     if args.dry_run:
         from .sweep import estimate_cell_steps, stale_reason
 

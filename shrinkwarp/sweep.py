@@ -45,7 +45,8 @@ from pathlib import Path
 
 from .params import PARAM_NAMES, Params, ParameterError, read_toml
 
-__all__ = ["Job", "cuda_device_for", "expand_jobs", "load_campaign", "run_job", "run_serial", "run_sweep", "sweep_timing"]
+__all__ = ["Job", "cuda_device_for", "expand_jobs", "load_campaign", "run_job", "run_serial", "run_sweep",
+           "select_jobs", "sweep_timing"]
 
 
 @dataclass(frozen=True)
@@ -171,6 +172,19 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
             jobs.append(Job(name=stem, params=params, path=out / f"{stem}.h5", checkpoint_every=every,
                             strain_estimate=strain))
     return jobs
+
+
+def select_jobs(jobs: list[Job], patterns: str, source: str) -> list[Job]:
+    """The jobs whose names match one of the comma-separated shell ``patterns`` (``--jobs``), in
+    campaign order; a pattern that matches nothing is an error (a typo would silently drop part
+    of the slice), ``source`` naming the campaign in its message."""
+    import fnmatch
+
+    pats = [x.strip() for x in patterns.split(",") if x.strip()]
+    unmatched = [pat for pat in pats if not any(fnmatch.fnmatchcase(j.name, pat) for j in jobs)]
+    if unmatched or not pats:
+        raise ParameterError("--jobs", f"patterns that each match a job of {source}", ", ".join(unmatched) or patterns)
+    return [j for j in jobs if any(fnmatch.fnmatchcase(j.name, pat) for pat in pats)]
 
 
 def estimate_cell_steps(job: Job, *, strain: float = 0.03, _omega_cache={}) -> float:

@@ -155,11 +155,11 @@ def test_sweep_scaling_script(tmp_path, capsys, monkeypatch):
         assert sum(w["busy_time"] for w in t["per_worker"].values()) == pytest.approx(sum(x["wall_time"] for x in records))
         assert 0 < t["mean_busy_fraction"] <= 1
 
-    def refused(args, flag):
+    def refused(args, flag, code=2):
         monkeypatch.setattr(sys, "argv", ["sweep_scaling.py", *args])
         with pytest.raises(SystemExit) as exc:
             runpy.run_path(str(SCRIPTS / "sweep_scaling.py"), run_name="__main__")
-        assert exc.value.code == 2 and flag in capsys.readouterr().err
+        assert exc.value.code == code and flag in capsys.readouterr().err
 
     refused(argv, "--work")  # its job files are there: they would be skipped, not timed
     # the two runs in two calls: --phase many needs a finished --phase one in the same folder
@@ -183,7 +183,4 @@ def test_sweep_scaling_script(tmp_path, capsys, monkeypatch):
         return records
 
     monkeypatch.setattr(sweep, "run_sweep", failing)
-    monkeypatch.setattr(sys, "argv", ["sweep_scaling.py", *split[:6], str(tmp_path / "w4"), *split[7:], "--phase", "one"])
-    with pytest.raises(SystemExit) as exc:
-        runpy.run_path(str(SCRIPTS / "sweep_scaling.py"), run_name="__main__")
-    assert exc.value.code == 1 and "jobs failed" in capsys.readouterr().err
+    refused([*split[:6], str(tmp_path / "w4"), *split[7:], "--phase", "one"], "jobs failed", code=1)

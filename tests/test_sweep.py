@@ -238,7 +238,6 @@ def test_finished_files_of_other_parameters_are_stale(campaign, capsys):
     assert not jobs[1].path.exists()
 
 
-
 def test_sweep_timing_accounts_for_every_worker():
     from shrinkwarp.sweep import sweep_timing
 
