@@ -92,12 +92,21 @@ class StepKernels:
         self.__dict__.update(kernels)
 
 
-def make_step_kernels(scalar, step_cells_max_registers=None):
+def _kernel_with_cap(max_registers):
+    """``wp.kernel``, or with a register cap a kernel in a module of its own, so that building it
+    leaves the shared module (and its compiled binaries) as it was."""
+    if max_registers is None:
+        return wp.kernel
+    return wp.kernel(cuda_max_registers=max_registers, module="unique")
+
+
+def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_registers=None):
     """Build the step kernels for ``scalar`` (wp.float32 or wp.float64).
 
-    ``step_cells_max_registers`` caps the registers per thread of ``step_cells`` on CUDA (Warp's
-    ``cuda_max_registers``; ignored on the CPU): a tuning experiment of issue 5, where that kernel's
-    occupancy is limited by its registers. None leaves the choice to the compiler (the default).
+    ``step_cells_max_registers`` and ``contact_forces_max_registers`` cap the registers per thread
+    of those kernels on CUDA (Warp's ``cuda_max_registers``; ignored on the CPU): tuning
+    experiments of issue 5, where both kernels' occupancy is limited by their registers. None
+    leaves the choice to the compiler (the default).
     """
     vec2 = wp.types.vector(2, scalar)
     vec3 = wp.types.vector(3, scalar)
@@ -383,7 +392,7 @@ def make_step_kernels(scalar, step_cells_max_registers=None):
         if entry < cap:  # always true after reset_count (cap is the slot's beam count at most); a guard
             contact_beams[slot * cap + entry] = b
 
-    @wp.kernel
+    @_kernel_with_cap(contact_forces_max_registers)
     def contact_forces(
         contact_count: wp.array(dtype=int),
         contact_beams: wp.array(dtype=int),
@@ -422,10 +431,7 @@ def make_step_kernels(scalar, step_cells_max_registers=None):
                     cell_vertex_start, vertex_local, pos_pred, contact_modulus,
                 )
 
-    # a capped variant gets a module of its own, so that building it leaves the shared module (and
-    # its compiled binaries) as it was
-    capped = step_cells_max_registers is not None
-    @(wp.kernel(cuda_max_registers=step_cells_max_registers, module="unique") if capped else wp.kernel)
+    @_kernel_with_cap(step_cells_max_registers)
     def step_cells(
         cell_sample: wp.array(dtype=int),
         cell_mass: wp.array(dtype=scalar),
@@ -686,18 +692,25 @@ def make_step_kernels(scalar, step_cells_max_registers=None):
 
 STEP_KERNELS = {wp.float32: make_step_kernels(wp.float32), wp.float64: make_step_kernels(wp.float64)}
 _TUNED_KERNELS = {}
-MAX_REGISTERS_RANGE = (16, 255)  # accepted register caps of step_cells (CUDA allows 255 at most)
+MAX_REGISTERS_RANGE = (16, 255)  # accepted register caps (CUDA allows 255 at most)
 
 
-def step_kernels(scalar, step_cells_max_registers=None):
-    """The step kernels of ``scalar``; with a register cap, a variant built once per cap."""
-    if step_cells_max_registers is None:
-        return STEP_KERNELS[scalar]
-    cap = operator.index(step_cells_max_registers)  # an int, not a float or a bool passed by mistake
+def _checked_cap(name, cap):
+    if cap is None:
+        return None
     low, high = MAX_REGISTERS_RANGE
-    if isinstance(step_cells_max_registers, bool) or not low <= cap <= high:
-        raise ValueError(f"step_cells_max_registers must be an integer in [{low}, {high}], got {step_cells_max_registers!r}")
-    key = (scalar, cap)
+    value = operator.index(cap)  # an int, not a float passed by mistake
+    if isinstance(cap, bool) or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {cap!r}")
+    return value
+
+
+def step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_registers=None):
+    """The step kernels of ``scalar``; with register caps, a variant built once per pair of caps."""
+    key = (scalar, _checked_cap("step_cells_max_registers", step_cells_max_registers),
+           _checked_cap("contact_forces_max_registers", contact_forces_max_registers))
+    if key[1:] == (None, None):
+        return STEP_KERNELS[scalar]
     if key not in _TUNED_KERNELS:
-        _TUNED_KERNELS[key] = make_step_kernels(scalar, key[1])
+        _TUNED_KERNELS[key] = make_step_kernels(*key)
     return _TUNED_KERNELS[key]

@@ -136,12 +136,13 @@ def _set_rate(solver, rate):
 
 def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, precision="float32",
                   damage=0.2, rate=1e-5, drive_rate=1e-3, chunk=500, seed=0, progress=True,
-                  max_registers=None) -> dict:
+                  max_registers=None, contact_max_registers=None) -> dict:
     """Time the real solver at rest and after driving to ``damage``; returns a JSON-able dict.
 
     Both timed phases run at the shrinking rate ``rate``; between them the ensemble is driven to
     ``damage`` at the faster ``drive_rate`` (the kernels do the same work at any rate).
-    ``max_registers`` caps the registers per thread of ``step_cells`` on CUDA (a tuning experiment).
+    ``max_registers`` and ``contact_max_registers`` cap the registers per thread of ``step_cells``
+    and ``contact_forces`` on CUDA (tuning experiments).
     """
     import warp as wp
 
@@ -162,8 +163,9 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     free_before = dev.free_memory if dev.is_cuda else None
     model = build_model(lattices, params, lattice_seeds=seeds, omega_max=omegas)
     if not dev.is_cuda:
-        max_registers = None  # a CUDA option: the CPU build would ignore it
-    solver = Solver(model, step_cells_max_registers=max_registers)
+        max_registers = contact_max_registers = None  # CUDA options: the CPU build would ignore them
+    solver = Solver(model, step_cells_max_registers=max_registers,
+                    contact_forces_max_registers=contact_max_registers)
     memory = (free_before - dev.free_memory) if dev.is_cuda else None
     bytes_model = byte_model(model)
     copy_bw = copy_bandwidth(dev)
@@ -203,6 +205,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "lattice_seconds": lattice_time,
         "chunk_steps": chunk,
         "step_cells_max_registers": max_registers,
+        "contact_forces_max_registers": contact_max_registers,
         "copy_bandwidth": copy_bw,
         "bytes_per_step_model": bytes_model,
         "device_memory_bytes": memory,
@@ -233,15 +236,19 @@ def main(argv=None) -> int:
     parser.add_argument("--damage", type=float, default=0.2, help="damage of the second timed phase")
     parser.add_argument("--max-registers", type=int, default=None,
                         help="cap the registers per thread of step_cells on CUDA (tuning experiment)")
+    parser.add_argument("--contact-max-registers", type=int, default=None,
+                        help="cap the registers per thread of contact_forces on CUDA (tuning experiment)")
     parser.add_argument("-o", "--output", default=None, help="JSON file (default: print)")
     args = parser.parse_args(argv)
     from .kernels.step import MAX_REGISTERS_RANGE
 
     low, high = MAX_REGISTERS_RANGE  # checked before the lattices are built
-    if args.max_registers is not None and not low <= args.max_registers <= high:
-        parser.error(f"--max-registers must be an integer in [{low}, {high}], got {args.max_registers}")
+    for flag, cap in (("--max-registers", args.max_registers), ("--contact-max-registers", args.contact_max_registers)):
+        if cap is not None and not low <= cap <= high:
+            parser.error(f"{flag} must be an integer in [{low}, {high}], got {cap}")
     result = run_benchmark(radius=args.radius, samples=args.samples, device=args.device, steps=args.steps,
-                           precision=args.precision, damage=args.damage, max_registers=args.max_registers)
+                           precision=args.precision, damage=args.damage, max_registers=args.max_registers,
+                           contact_max_registers=args.contact_max_registers)
     text = json.dumps(result, indent=1)
     if args.output:
         with open(args.output, "w") as fh:

@@ -41,12 +41,15 @@ class Solver:
         state: Initial state; a fresh (unstrained, resting) one by default.
         step_cells_max_registers: Register cap of the per-cell kernel on CUDA, for tuning
             (``shrinkwarp bench --max-registers``); None: the compiler's choice.
+        contact_forces_max_registers: The same for the contact kernel
+            (``shrinkwarp bench --contact-max-registers``).
     """
 
-    def __init__(self, model, state: State | None = None, *, step_cells_max_registers: int | None = None):
+    def __init__(self, model, state: State | None = None, *, step_cells_max_registers: int | None = None,
+                 contact_forces_max_registers: int | None = None):
         self.model = model
         self.state = state if state is not None else State(model)
-        self.kernels = step_kernels(model.scalar, step_cells_max_registers)
+        self.kernels = step_kernels(model.scalar, step_cells_max_registers, contact_forces_max_registers)
         p = model.params
         scalar = model.scalar
         device = model.device

@@ -9,14 +9,16 @@ from shrinkwarp.quasistatic import _one as _quasistatic_one
 from shrinkwarp.solver import Solver
 
 
-def make_solver(radius=4.0, *, samples=1, seeds=None, device="cpu", step_cells_max_registers=None, **params):
+def make_solver(radius=4.0, *, samples=1, seeds=None, device="cpu", step_cells_max_registers=None,
+                contact_forces_max_registers=None, **params):
     """A Solver over ``samples`` small lattices (seeds 0, 1, ... unless given)."""
     params.setdefault("snapshot_damages", ())
     params.setdefault("delta", 0.5)  # the geometry the hand-made test configurations were chosen on
     p = Params(radius=radius, samples=samples, device=device, **params)
     seeds = list(range(samples)) if seeds is None else seeds
     lattices = [build_lattice(radius, delta=p.delta, seed=s) for s in seeds]
-    return Solver(build_model(lattices, p), step_cells_max_registers=step_cells_max_registers)
+    return Solver(build_model(lattices, p), step_cells_max_registers=step_cells_max_registers,
+                  contact_forces_max_registers=contact_forces_max_registers)
 
 
 def beam_vectors(solver):

@@ -1,4 +1,4 @@
-"""The register cap of step_cells (a tuning experiment of issue 5) changes no result."""
+"""The register caps of step_cells and contact_forces (tuning experiments of issue 5) change no result."""
 
 import numpy as np
 import pytest
@@ -20,6 +20,15 @@ def test_capped_variant_is_built_once_and_apart():
     assert capped.step_cells is not STEP_KERNELS[wp.float32].step_cells
     assert capped.step_cells.options["cuda_max_registers"] == 40
     assert capped.beam_pass is not STEP_KERNELS[wp.float32].beam_pass  # a whole set, same signatures
+    assert "cuda_max_registers" not in capped.contact_forces.options
+    both = step_kernels(wp.float32, 40, 64)
+    assert both is not capped and step_kernels(wp.float32, 40, 64) is both
+    assert both.step_cells.options["cuda_max_registers"] == 40
+    assert both.contact_forces.options["cuda_max_registers"] == 64
+    contact_only = step_kernels(wp.float32, contact_forces_max_registers=64)
+    assert "cuda_max_registers" not in contact_only.step_cells.options
+    assert contact_only.contact_forces.options["cuda_max_registers"] == 64
+    assert step_kernels(wp.float32, None, None) is STEP_KERNELS[wp.float32]
 
 
 def test_capped_variant_leaves_the_shared_module_as_it_was():
@@ -33,17 +42,23 @@ def test_capped_variant_leaves_the_shared_module_as_it_was():
 def test_bad_caps_are_refused(cap):
     with pytest.raises((TypeError, ValueError)):
         step_kernels(wp.float32, cap)
+    with pytest.raises((TypeError, ValueError)):
+        step_kernels(wp.float32, contact_forces_max_registers=cap)
 
 
-def test_register_cap_gives_the_same_run(cuda_device):
+@pytest.mark.parametrize("caps", [{"step_cells_max_registers": 40}, {"contact_forces_max_registers": 48}])
+def test_register_cap_gives_the_same_run(cuda_device, caps):
     # CUDA only: the cap is a CUDA option (the CPU build ignores it, and compiling the variant's
     # module for the CPU would cost the suite 17 s for nothing)
     kwargs = dict(radius=5.0, samples=2, device=cuda_device, rate=1e-3, d_max=0.3)
-    plain, capped = make_solver(**kwargs), make_solver(step_cells_max_registers=40, **kwargs)
-    assert capped.kernels.step_cells.options["cuda_max_registers"] == 40
-    for _ in range(4):
+    plain, capped = make_solver(**kwargs), make_solver(**caps, **kwargs)
+    kernel = "step_cells" if "step_cells_max_registers" in caps else "contact_forces"
+    assert getattr(capped.kernels, kernel).options["cuda_max_registers"] == next(iter(caps.values()))
+    candidates = 0
+    for _ in range(6):  # breaking starts near step 1000 and ends by 1500 (both realisations stopped)
         plain.simulate(250)
         capped.simulate(250)
-    assert plain.counters()["broken"].sum() > 0
+        candidates = max(candidates, int(plain.contact_count.numpy().sum()))
+    assert plain.counters()["broken"].sum() > 50 and candidates > 10  # the contact kernel had work
     for a, b in zip(_state(plain), _state(capped)):
         np.testing.assert_array_equal(a, b)
