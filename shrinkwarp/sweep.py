@@ -324,12 +324,17 @@ def sweep_timing(records: list[dict], started: float, finished: float, workers: 
 
 
 def _write_record(path, jobs, records, started, finished, workers, mode) -> None:
-    """The sweep's record (``--record``): its jobs, what each did and where the time went."""
+    """The sweep's record (``--record``): its jobs, what each did and where the time went.
+    Written again after every job, so a sweep that is killed keeps the records of its finished
+    jobs; ``pending`` names the jobs without a record yet (empty once the sweep has ended), and
+    the timing then runs to the end of the last job recorded."""
     from . import __version__
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = {"mode": mode, "version": __version__, "jobs": [j.name for j in jobs], "records": records,
+    recorded = {r["job"] for r in records}
+    data = {"mode": mode, "version": __version__, "jobs": [j.name for j in jobs],
+            "pending": [j.name for j in jobs if j.name not in recorded], "records": records,
             "timing": sweep_timing(records, started, finished, workers)}
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=1) + "\n")
@@ -350,7 +355,8 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
     one GPU, ``cuda`` meaning ``cuda:0``, or on the CPU); returns one record per job. A failed
     job is recorded and the next one runs (no retries, unlike the Dask path's three); an
     interrupted one resumes from its checkpoint when the sweep is started again. ``record``: a
-    JSON file for the records and :func:`sweep_timing`, not written when nothing was left to run."""
+    JSON file for the records and :func:`sweep_timing`, written after every job (so a killed sweep
+    keeps what it did), not written when nothing was left to run."""
     from tqdm.auto import tqdm
 
     started = time.time()
@@ -367,8 +373,8 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
                 records.append({"job": job.name, "status": "failed", "error": f"{type(exc).__name__}: {exc}"})
             bar.update(1)
             bar.set_postfix(done=bar.n - failed, failed=failed)
-    if record is not None and todo:  # nothing ran: an earlier record of these jobs is kept
-        _write_record(record, jobs, records, started, time.time(), ["main"], "serial")
+            if record is not None:  # after every job (with nothing to run, an earlier record stays)
+                _write_record(record, jobs, records, started, time.time(), ["main"], "serial")
     return records
 
 
@@ -380,8 +386,9 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
     Without ``scheduler`` a LocalCluster is started: one worker per GPU when the jobs use CUDA
     (``device_count`` of them, cuda:0 to cuda:N-1; default: every GPU Warp sees), else
     ``workers`` CPU workers (default 2). ``record``: a JSON file for the records and
-    :func:`sweep_timing` (the makespan counts from this call, cluster start-up included); not
-    written when every job was already finished.
+    :func:`sweep_timing` (the makespan counts from this call, cluster start-up included), written
+    after every job (so a killed sweep keeps what it did); not written when every job was already
+    finished.
     """
     from distributed import Client, LocalCluster, as_completed
     from tqdm.auto import tqdm
@@ -430,6 +437,8 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
             running = sum(len(tasks) for tasks in client.processing().values())
             bar.update(1)
             bar.set_postfix(done=done - failed, running=running, queued=len(todo) - done - running, failed=failed)
+            if record is not None:
+                _write_record(record, jobs, records, started, time.time(), names, "dask")
         bar.close()
         finished = time.time()
     finally:

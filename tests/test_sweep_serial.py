@@ -76,3 +76,33 @@ def test_the_gpu_of_a_worker():
     assert [cuda_device_for(name, 4) for name in ("0", "3", "5")] == ["cuda:0", "cuda:3", "cuda:1"]
     # one GPU seen (a worker pinned by CUDA_VISIBLE_DEVICES): cuda:0 whatever its name
     assert cuda_device_for("2", 1) == "cuda:0" and cuda_device_for("tcp://10.0.0.1:4242", 4) == "cuda:0"
+
+
+def test_a_killed_sweep_keeps_the_records_of_its_finished_jobs(tmp_path, monkeypatch):
+    """The record is written after every job: a sweep stopped in its second job (here by a
+    KeyboardInterrupt, which no job handler catches) leaves the first job's record and names the
+    jobs still pending."""
+    import pytest
+
+    from shrinkwarp import sweep
+
+    campaign = tmp_path / "campaign.toml"
+    campaign.write_text(CAMPAIGN)
+    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)[:3]
+    calls = []
+
+    def fake_run_job(job):
+        calls.append(job.name)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return {"job": job.name, "status": "ran", "worker": "main", "device": "cpu", "wall_time": 1.0,
+                "started": 0.0, "finished": 1.0, "cell_steps": 1000}
+
+    monkeypatch.setattr(sweep, "run_job", fake_run_job)
+    record = tmp_path / "record.json"
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_serial(jobs, progress=False, record=record)
+    data = json.loads(record.read_text())
+    assert [r["job"] for r in data["records"]] == [jobs[0].name]
+    assert data["pending"] == [jobs[1].name, jobs[2].name]
+    assert data["timing"]["jobs_run"] == 1 and data["timing"]["cell_steps"] == 1000
