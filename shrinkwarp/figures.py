@@ -787,13 +787,12 @@ def _collapse_figure(stats_list, result, fig, *, quantity: str, fit: str):
         raise ValueError(f"the {fit!r} fit has no {exp_name}; use fit='joint' or the matching single fit")
     ax = fig.add_subplot(1, 1, 1)
     window = p["window"]
-    drawn, edges, scaled = [], [], []
+    drawn, scaled = [], []
     for k, s in enumerate(stats_list):
         r = _attr(s, "radius")
         d, y, e = _curve(s, quantity)
         _band(ax, d, y, e, colour=f"C{k}", label=f"R = {r:g}", log=True)
         drawn.append((d, y))
-        edges += [(d, y - e), (d, y + e)]  # an inset over a wide error band hides it too
         inside = (d >= window[0]) & (d <= window[1]) if np.all(np.isfinite(window)) else np.ones(len(d), bool)
         scaled.append(((d[inside] - p["d_c"]) * r ** p["inv_nu"], y[inside] * r ** (power * exponent)))
     ax.axvline(p["d_c"], color="k", ls=":", lw=1)
@@ -805,8 +804,8 @@ def _collapse_figure(stats_list, result, fig, *, quantity: str, fit: str):
     ax.set_ylabel(ylabel)
     # the inset in the corner the curves leave emptiest (lower left below the plateau of M_max,
     # upper left before the peak of M_av, unless a wide window moves the curves there), the
-    # legend in the next emptiest; the edges of the error bands count as lines
-    corners = _emptiest_corners(ax, drawn + edges, "lower left" if quantity == "m_max" else "upper left")
+    # legend in the next emptiest
+    corners = _emptiest_corners(ax, drawn, "lower left" if quantity == "m_max" else "upper left")
     inset = ax.inset_axes(_CORNERS[corners[0]])
     for k, (x, y) in enumerate(scaled):
         inset.plot(x, y, color=f"C{k}", lw=1)

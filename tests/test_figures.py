@@ -215,29 +215,6 @@ def test_collapse_inset_goes_where_the_curves_are_not():
         assert figures._emptiest_corners(ax, [gap], "upper left")[0] == "upper left"
 
 
-def test_collapse_inset_avoids_wide_error_bands():
-    from matplotlib.figure import Figure
-
-    def inset_corner(fig):
-        fig.draw_without_rendering()
-        ax = fig.axes[0]
-        outer, inner = ax.get_position(), ax.child_axes[0].get_position()
-        x0, y0 = (inner.x0 - outer.x0) / outer.width, (inner.y0 - outer.y0) / outer.height
-        return min(figures._CORNERS, key=lambda c: abs(figures._CORNERS[c][0] - x0) + abs(figures._CORNERS[c][1] - y0))
-
-    # <M_max> falling along the diagonal of the log axes leaves the upper right and lower left
-    # corners free; an error band reaching up into the upper right past d = 0.25 takes that one
-    d = np.linspace(0.0, 0.5, 51)
-    result = {"fits": {"joint": {"params": {"d_c": 0.25, "inv_nu": 0.75, "beta_nu": 0.1}}}, "window": [0.1, 0.4]}
-    corners = []
-    for spread in (0.0, 300.0):
-        y = 10 ** (2 - 8 * d)
-        curves = {"damage": d, "m_max": y, "m_max_err": np.where(d > 0.25, spread * y, 0.0)}
-        stats = [{"attrs": {"radius": r, "adhesion": 0.08}, "curves": curves} for r in (10.0, 20.0)]
-        corners.append(inset_corner(figures.fig7_order_parameter_collapse(stats, result, Figure())))
-    assert corners == ["upper right", "lower left"]
-
-
 def test_figure_functions_take_loaded_data(drawn, campaign):
     from matplotlib.figure import Figure
 
