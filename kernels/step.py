@@ -695,7 +695,8 @@ _TUNED_KERNELS = {}
 MAX_REGISTERS_RANGE = (16, 255)  # accepted register caps (CUDA allows 255 at most)
 
 
-def _checked_cap(name, cap):
+def check_register_cap(name, cap):
+    """``cap`` as an int in MAX_REGISTERS_RANGE, or None; ValueError/TypeError naming ``name`` otherwise."""
     if cap is None:
         return None
     low, high = MAX_REGISTERS_RANGE
@@ -707,8 +708,8 @@ def _checked_cap(name, cap):
 
 def step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_registers=None):
     """The step kernels of ``scalar``; with register caps, a variant built once per pair of caps."""
-    key = (scalar, _checked_cap("step_cells_max_registers", step_cells_max_registers),
-           _checked_cap("contact_forces_max_registers", contact_forces_max_registers))
+    key = (scalar, check_register_cap("step_cells_max_registers", step_cells_max_registers),
+           check_register_cap("contact_forces_max_registers", contact_forces_max_registers))
     if key[1:] == (None, None):
         return STEP_KERNELS[scalar]
     if key not in _TUNED_KERNELS:

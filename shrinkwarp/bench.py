@@ -142,11 +142,16 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     Both timed phases run at the shrinking rate ``rate``; between them the ensemble is driven to
     ``damage`` at the faster ``drive_rate`` (the kernels do the same work at any rate).
     ``max_registers`` and ``contact_max_registers`` cap the registers per thread of ``step_cells``
-    and ``contact_forces`` on CUDA (tuning experiments).
+    and ``contact_forces`` on CUDA (tuning experiments; checked on any device, applied on CUDA only,
+    which the JSON's ``register_caps_applied`` says).
     """
     import warp as wp
 
     from .device import init_warp
+    from .kernels.step import check_register_cap
+
+    max_registers = check_register_cap("max_registers", max_registers)  # before the lattices are built
+    contact_max_registers = check_register_cap("contact_max_registers", contact_max_registers)
     from .model import build_model
     from .params import Params
     from .run import build_lattices
@@ -162,10 +167,8 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     lattice_time = time.perf_counter() - t0
     free_before = dev.free_memory if dev.is_cuda else None
     model = build_model(lattices, params, lattice_seeds=seeds, omega_max=omegas)
-    if not dev.is_cuda:
-        max_registers = contact_max_registers = None  # CUDA options: the CPU build would ignore them
-    solver = Solver(model, step_cells_max_registers=max_registers,
-                    contact_forces_max_registers=contact_max_registers)
+    caps = (max_registers, contact_max_registers) if dev.is_cuda else (None, None)  # CUDA options
+    solver = Solver(model, step_cells_max_registers=caps[0], contact_forces_max_registers=caps[1])
     memory = (free_before - dev.free_memory) if dev.is_cuda else None
     bytes_model = byte_model(model)
     copy_bw = copy_bandwidth(dev)
@@ -206,6 +209,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "chunk_steps": chunk,
         "step_cells_max_registers": max_registers,
         "contact_forces_max_registers": contact_max_registers,
+        "register_caps_applied": dev.is_cuda and caps != (None, None),
         "copy_bandwidth": copy_bw,
         "bytes_per_step_model": bytes_model,
         "device_memory_bytes": memory,
@@ -240,12 +244,13 @@ def main(argv=None) -> int:
                         help="cap the registers per thread of contact_forces on CUDA (tuning experiment)")
     parser.add_argument("-o", "--output", default=None, help="JSON file (default: print)")
     args = parser.parse_args(argv)
-    from .kernels.step import MAX_REGISTERS_RANGE
+    from .kernels.step import check_register_cap
 
-    low, high = MAX_REGISTERS_RANGE  # checked before the lattices are built
     for flag, cap in (("--max-registers", args.max_registers), ("--contact-max-registers", args.contact_max_registers)):
-        if cap is not None and not low <= cap <= high:
-            parser.error(f"{flag} must be an integer in [{low}, {high}], got {cap}")
+        try:
+            check_register_cap(flag, cap)
+        except ValueError as exc:
+            parser.error(str(exc))
     result = run_benchmark(radius=args.radius, samples=args.samples, device=args.device, steps=args.steps,
                            precision=args.precision, damage=args.damage, max_registers=args.max_registers,
                            contact_max_registers=args.contact_max_registers)

@@ -20,11 +20,26 @@ def _run(script, argv, capsys, monkeypatch):
 def test_bench_script(capsys, monkeypatch, tmp_path):
     out = tmp_path / "b.json"
     _run(SCRIPTS / "bench.py", ["--radius", "4", "--samples", "2", "--device", "cpu", "--steps", "20",
-                                "-o", str(out)], capsys, monkeypatch)
+                                "--contact-max-registers", "64", "-o", str(out)], capsys, monkeypatch)
     result = json.loads(out.read_text())
     assert result["phases"]["intact"]["cell_steps_per_second"] > 0
     assert result["phases"]["cracked"]["damage"] >= 0.2
     assert result["copy_bandwidth"] > 0 and result["bytes_per_step_model"]["per_cell_step"] > 100
+    # a register cap is recorded as asked, and as not applied: it is a CUDA option
+    assert result["contact_forces_max_registers"] == 64 and result["step_cells_max_registers"] is None
+    assert result["register_caps_applied"] is False
+
+
+def test_bench_refuses_bad_register_caps(capsys):
+    import pytest
+
+    from shrinkwarp import bench
+
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--device", "cpu", "--contact-max-registers", "300"])
+    assert exc.value.code == 2 and "--contact-max-registers must be an integer in [16, 255]" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="max_registers must be"):  # before any lattice is built
+        bench.run_benchmark(device="cpu", max_registers=8)
 
 
 def test_bench_reference_script(capsys, monkeypatch):
