@@ -83,7 +83,10 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
     # d_c against adhesion (item 5), and at 0.08 and R = 120 the calibration point (item 4)
     out["adhesion"] = [ref(a) for a in adhesions]
     middle = ref(0.08)
-    out["dt"] = [middle, Case("a0p08_rate1e-05_cdt0p05", base(0.08, rate=REFERENCE_RATE, c_dt=0.05), middle.name)]
+    # halving the time step (item 1), and doubling and tripling it: the cost of every run is
+    # proportional to 1 / c_dt, and Gear-6 is stable up to omega dt ~ 0.49
+    out["dt"] = [middle] + [Case(f"a0p08_rate1e-05_cdt{_adh(c)}", base(0.08, rate=REFERENCE_RATE, c_dt=c), middle.name)
+                            for c in (0.05, 0.2, 0.3)]
 
     def damped_name(g):
         return middle.name if g == gamma else f"{middle.name}_damp{_adh(g)}"
