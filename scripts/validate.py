@@ -83,10 +83,13 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
     # d_c against adhesion (item 5), and at 0.08 and R = 120 the calibration point (item 4)
     out["adhesion"] = [ref(a) for a in adhesions]
     middle = ref(0.08)
-    # halving the time step (item 1), and doubling and tripling it: the cost of every run is
-    # proportional to 1 / c_dt, and Gear-6 is stable up to omega dt ~ 0.49
-    out["dt"] = [middle] + [Case(f"a0p08_rate1e-05_cdt{_adh(c)}", base(0.08, rate=REFERENCE_RATE, c_dt=c), middle.name)
-                            for c in (0.05, 0.2, 0.3)]
+    # halving the time step (item 1), and doubling and tripling it, at each adhesion: the cost of
+    # every run is proportional to 1 / c_dt, and Gear-6 is stable up to omega dt ~ 0.49
+    out["dt"] = []
+    for a in adhesions:
+        out["dt"].append(ref(a))
+        out["dt"] += [Case(f"{ref(a).name}_cdt{_adh(c)}", base(a, rate=REFERENCE_RATE, c_dt=c), ref(a).name)
+                      for c in (0.05, 0.2, 0.3)]
 
     def damped_name(g):
         return middle.name if g == gamma else f"{middle.name}_damp{_adh(g)}"
@@ -297,7 +300,7 @@ def main(argv=None) -> int:
     parser.add_argument("--device", default="cuda:0")
     parser.add_argument("--d-max", type=float, default=None,
                         help="stop every case at this damage (default: 0.4, 0.3 for adhesion <= 2e-3, 0.8 for >= 1)")
-    parser.add_argument("--adhesions", default="0.001,0.08,5", help="comma-separated D_s/<D_b> of the rate and protocol studies")
+    parser.add_argument("--adhesions", default="0.001,0.08,5", help="comma-separated D_s/<D_b> of the rate, adhesion, dt, protocol, contact and quasistatic studies")
     parser.add_argument("--damping", type=float, default=None,
                         help="damping gamma of every case (default: the package default); the damping study "
                              "varies it by a factor 2")
