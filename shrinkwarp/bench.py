@@ -149,13 +149,13 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
 
     from .device import init_warp
     from .kernels.step import check_register_cap
-
-    max_registers = check_register_cap("max_registers", max_registers)  # before the lattices are built
-    contact_max_registers = check_register_cap("contact_max_registers", contact_max_registers)
     from .model import build_model
     from .params import Params
     from .run import build_lattices
     from .solver import Solver
+
+    max_registers = check_register_cap("max_registers", max_registers)  # before the lattices are built
+    contact_max_registers = check_register_cap("contact_max_registers", contact_max_registers)
 
     init_warp()
     dev = wp.get_device(device)
