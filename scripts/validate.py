@@ -279,7 +279,12 @@ def report(out: Path) -> str:
         if ref is None:
             lines.append(f"| {name} | | {row['device_name']} | {row['steps_mean']:,.0f} | | {d_c} | | | | | |")
             continue
-        cmp = compare_stats(out / f"{ref['case']}_stats.h5", out / f"{name}_stats.h5")
+        try:
+            cmp = compare_stats(out / f"{ref['case']}_stats.h5", out / f"{name}_stats.h5")
+        except ValueError as exc:  # e.g. a single realisation: the row says why, the others stand
+            lines.append(f"| {name} | {ref['case']} | {row['device_name']} | {row['steps_mean']:,.0f} | | {d_c} "
+                         f"| not compared: {exc} | | | | |")
+            continue
         # a quasi-static case counts events, not steps: no speed-up
         speed = "" if row.get("steps_are") == "events" else f"{ref['steps_mean'] / row['steps_mean']:.2f}"
         z = cmp["d_c"].get("paired_z", cmp["d_c"]["z"])
@@ -340,13 +345,21 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     args.work.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
+    failed: list[str] = []
     for case in cases:
         if case in done:
             continue
         if args.budget is not None and time.perf_counter() - start > args.budget:
             print(f"budget of {args.budget:.0f} s spent: {case.name} and later cases not started", file=sys.stderr)
             break
-        row = run_case(case, args, args.out, args.work)
+        try:
+            row = run_case(case, args, args.out, args.work)
+        except Exception as exc:  # noqa: BLE001 - one failed case must not cost the others their turn
+            failed.append(case.name)
+            kept = [p.name for p in sorted(args.work.glob(f"{case.name}.h5*"))]
+            print(f"{case.name}: failed: {type(exc).__name__}: {exc}"
+                  + (f" (kept in {args.work}: {', '.join(kept)})" if kept else ""), file=sys.stderr, flush=True)
+            continue
         print(f"{case.name}: d_c = {row['d_c']:.4f} +- {row['d_c_err']:.4f}, "
               f"{row['steps_mean']:,.0f} {row.get('steps_are', 'steps')}, "
               f"{row['solve_time']:.1f} s, " + (f"{row['cpu_time']:.0f} s of solver time"
@@ -358,6 +371,9 @@ def main(argv=None) -> int:
         print(text)
     if not any(args.work.iterdir()):
         shutil.rmtree(args.work)
+    if failed:
+        print(f"{len(failed)} case(s) failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
     return 0
 
 

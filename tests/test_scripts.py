@@ -199,3 +199,34 @@ def test_sweep_scaling_script(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(sweep, "run_sweep", failing)
     refused([*split[:6], str(tmp_path / "w4"), *split[7:], "--phase", "one"], "jobs failed", code=1)
+
+
+def test_validation_goes_on_past_a_failed_case_and_reports_what_it_cannot_compare(tmp_path, capsys, monkeypatch):
+    """A case that fails (here its analysis) is reported with its kept raw file and the next case
+    runs; the exit code says so. A comparison that cannot be made (one realisation) leaves its row
+    saying why instead of stopping the report."""
+    ns = runpy.run_path(str(SCRIPTS / "validate.py"))
+    main, run_case = ns["main"], ns["run_case"]
+    out, work = tmp_path / "out", tmp_path / "work"
+    argv = ["dt", "--radius", "4", "--samples", "1", "--device", "cpu", "--adhesions", "0.08", "--bootstrap", "5",
+            "--quiet", "--out", str(out), "--work", str(work), "--report"]
+
+    def flaky(case, args, out_, work_):
+        if case.name.endswith("cdt0p05"):
+            (work_ / f"{case.name}.h5").write_bytes(b"")  # the raw file a failed analysis leaves
+            raise ValueError("no peak")
+        return run_case(case, args, out_, work_)
+
+    main.__globals__["run_case"] = flaky
+    try:
+        code = main(argv + ["--cases", "*cdt0p[03]*"])
+    finally:
+        main.__globals__["run_case"] = run_case
+    captured = capsys.readouterr()
+    assert code == 1 and "1 case(s) failed: a0p08_rate1e-05_cdt0p05" in captured.err
+    assert f"a0p08_rate1e-05_cdt0p05: failed: ValueError: no peak (kept in {work}: a0p08_rate1e-05_cdt0p05.h5)" in captured.err
+    assert (out / "a0p08_rate1e-05_cdt0p3_stats.h5").is_file()  # the case after the failure ran
+    # its reference is not in OUT: the row stands alone; with the reference there, K = 1 cannot be compared
+    assert main(argv + ["--cases", "a0p08_rate1e-05"]) == 0
+    report = (out / "report.md").read_text()
+    assert "| a0p08_rate1e-05_cdt0p3 | a0p08_rate1e-05 | CPU |" in report and "not compared: " in report
