@@ -209,7 +209,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "chunk_steps": chunk,
         "step_cells_max_registers": max_registers,
         "contact_forces_max_registers": contact_max_registers,
-        "register_caps_applied": dev.is_cuda and caps != (None, None),
+        "register_caps_applied": caps != (None, None),  # caps stays (None, None) off CUDA
         "copy_bandwidth": copy_bw,
         "bytes_per_step_model": bytes_model,
         "device_memory_bytes": memory,
