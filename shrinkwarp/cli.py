@@ -158,9 +158,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="only the jobs whose names match one of these comma-separated shell patterns, e.g. "
                          "'paper_adhesion5_radius30_*,paper_adhesion1_*' (a slice that fits the GPU time at hand; "
                          "--dry-run lists the names and the slice's time)")
-    sw.add_argument("--throughput", default=None,
-                    help="cell-steps per second of one worker, or a `shrinkwarp bench` JSON file, for the dry run's "
-                         "time estimate (the mean of its two phases is used)")
+    sw.add_argument("--throughput", action="append", default=None, metavar="RATE|FILE.json",
+                    help="for the dry run's time estimate: cell-steps per second of one worker, a `shrinkwarp bench` "
+                         "JSON file (the mean of its two phases), or a `sweep --record` file (the cell-steps per "
+                         "second of solve time its jobs reached, per radius, for jobs of those radii; low where "
+                         "slices shared a GPU); may be given several times, records taking precedence")
     sw.add_argument("--strain-estimate", default="0.03",
                     help="shrinkage at which a realisation stops, for the dry run's estimate (default 0.03; "
                          "an [[override]] with strain_estimate sets it for its grid points)")
@@ -417,6 +419,7 @@ def _cmd_sweep(args) -> int:
         given = "--scheduler" if args.scheduler is not None else "--workers"
         raise ParameterError("--gpus", "no --scheduler or --workers beside it (it sizes the local cluster)", given)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
+    radius_of = {j.name: j.params.radius for j in jobs}  # of the whole campaign, for --throughput records
     if args.jobs is not None:
         from .sweep import select_jobs
 
@@ -424,23 +427,36 @@ def _cmd_sweep(args) -> int:
     if args.dry_run:
         from .sweep import estimate_cell_steps, stale_reason
 
-        rate = _throughput(args.throughput)
+        rate, per_radius, measured = _throughputs(args.throughput or [], radius_of)
         strain = _number(args.strain_estimate, "strain_estimate", float, "a number in (0, 1)", lambda v: 0 < v < 1)
-        total = 0.0
+        total = seconds = 0.0
         for job in jobs:
             p = job.params
             done = is_complete(job.path)
             stale = stale_reason(job) if done else None
             cost = estimate_cell_steps(job, strain=job.strain_estimate or strain)
-            total += 0.0 if done else cost
-            eta = f", ~{cost / rate:.0f} s" if rate else ""
+            job_rate = per_radius.get(p.radius, rate)
+            if not done:
+                total += cost
+                seconds += cost / job_rate if job_rate else 0.0
+            eta = f", ~{cost / job_rate:.0f} s" if job_rate else ""
+            if job.name in measured:
+                eta += f" (recorded: {measured[job.name][0]:.2g} cell-steps in {measured[job.name][1]:.0f} s)"
             print(f"{job.name}: R = {p.radius:g}, adhesion = {p.adhesion:g}, realisations "
                   f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device}, ~{cost:.2g} cell-steps{eta} "
                   f"-> {job.path} [{f'stale: {stale}' if stale else 'done' if done else _to_do(job)}]")
-        left = sum(not is_complete(j.path) for j in jobs)
-        summary = f"{len(jobs)} jobs, {left} to run, ~{total:.3g} cell-steps"
-        if rate:
-            summary += f", ~{total / rate / 3600:.2f} h of one worker at {rate:.3g} cell-steps/s"
+        left = [j for j in jobs if not is_complete(j.path)]
+        summary = f"{len(jobs)} jobs, {len(left)} to run, ~{total:.3g} cell-steps"
+        unrated = sorted({j.params.radius for j in left if per_radius.get(j.params.radius, rate) is None})
+        if rate or per_radius:
+            summary += f", ~{seconds / 3600:.2f} h of one worker"
+            if per_radius:
+                summary += " (recorded: " + ", ".join(f"R = {r:g} at {v:.3g}" for r, v in sorted(per_radius.items()))
+                summary += f"; other R at {rate:.3g} cell-steps/s)" if rate else " cell-steps/s)"
+            else:
+                summary += f" at {rate:.3g} cell-steps/s"
+            if unrated:
+                summary += f"; not counted: the jobs of R = {', '.join(f'{r:g}' for r in unrated)} (no throughput for them)"
         print(summary)
         return 0
     if args.serial:
@@ -468,20 +484,35 @@ def _to_do(job) -> str:
     return "to resume from its checkpoint" if checkpoint_path(job.path).is_file() else "to run"
 
 
-def _throughput(text):
-    """A number, or the mean of the two phases of a `shrinkwarp bench` JSON file; None if not given."""
-    if text is None:
-        return None
-    path = Path(text)
-    if path.is_file():
-        import json
+def _throughputs(texts, radius_of):
+    """The dry run's throughputs from the --throughput arguments: one rate (the last number or
+    bench file given; None without one), the cell-steps per second of solve time per radius of the
+    `sweep --record` files given (their jobs of this campaign that ran or resumed, pooled), and
+    per recorded job its (cell-steps, solve time)."""
+    import json
 
+    rate, sums, measured = None, {}, {}
+    for text in texts:
+        path = Path(text)
+        if not path.is_file():
+            rate = _number(text, "throughput", float, "a number > 0 or a bench or sweep record JSON file",
+                           lambda v: v > 0)
+            continue
         try:
-            phases = json.loads(path.read_text())["phases"].values()
-            return float(np.mean([ph["cell_steps_per_second"] for ph in phases]))
-        except (ValueError, KeyError, TypeError):
-            raise ParameterError("throughput", "a number or a `shrinkwarp bench` JSON file", text) from None
-    return _number(text, "throughput", float, "a number > 0 or a `shrinkwarp bench` JSON file", lambda v: v > 0)
+            data = json.loads(path.read_text())
+            if "records" in data:  # a sweep --record file
+                for r in data["records"]:
+                    if r["status"] in ("ran", "resumed") and r["job"] in radius_of and r["solve_time"] > 0:
+                        measured[r["job"]] = (float(r["cell_steps"]), float(r["solve_time"]))
+            else:
+                rate = float(np.mean([ph["cell_steps_per_second"] for ph in data["phases"].values()]))
+        except (ValueError, KeyError, TypeError, AttributeError):
+            raise ParameterError("throughput", "a number, or a `shrinkwarp bench` or `sweep --record` JSON file",
+                                 text) from None
+    for name, (cells, secs) in measured.items():
+        c, t = sums.get(radius_of[name], (0.0, 0.0))
+        sums[radius_of[name]] = (c + cells, t + secs)
+    return rate, {r: c / t for r, (c, t) in sums.items()}, measured
 
 
 def _check_output(path: Path):

@@ -154,6 +154,37 @@ def test_dry_run_estimates_time(campaign, capsys):
     assert out[0].endswith("[to run]") and out[-1].startswith("4 jobs, 4 to run")
 
 
+def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
+    import json
+
+    from shrinkwarp import cli
+    from shrinkwarp.sweep import estimate_cell_steps
+
+    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
+    record = tmp_path / "record.json"
+    record.write_text(json.dumps({"records": [
+        {"job": "t_radius5_s00000", "status": "ran", "cell_steps": 3e6, "solve_time": 2.0},
+        {"job": "t_radius5_s00002", "status": "resumed", "cell_steps": 1e6, "solve_time": 2.0},
+        {"job": "t_radius6_s00000", "status": "failed", "error": "boom"},
+        {"job": "other_campaign_job", "status": "ran", "cell_steps": 1e9, "solve_time": 1.0}]}))
+    # R = 5 at the pooled 4e6 / 4 s = 1e6 cell-steps/s; R = 6 has no throughput and is not counted
+    assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", str(record)]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    cost = [estimate_cell_steps(j, strain=0.03) for j in jobs]
+    assert f"~{cost[0] / 1e6:.0f} s (recorded: 3e+06 cell-steps in 2 s)" in out[0]
+    assert "(recorded:" in out[1] and ", ~" not in out[2].split("cell-steps")[1]
+    assert f"~{(cost[0] + cost[1]) / 1e6 / 3600:.2f} h of one worker (recorded: R = 5 at 1e+06 cell-steps/s)" in out[-1]
+    assert out[-1].endswith("not counted: the jobs of R = 6 (no throughput for them)")
+    # a number beside it rates the other radii
+    assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "2e6", "--throughput", str(record)]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    hours = ((cost[0] + cost[1]) / 1e6 + (cost[2] + cost[3]) / 2e6) / 3600
+    assert f"~{hours:.2f} h of one worker (recorded: R = 5 at 1e+06; other R at 2e+06 cell-steps/s)" in out[-1]
+    record.write_text("{\"records\": [{\"job\": 1}]}")
+    assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", str(record)]) == 2
+    assert "sweep --record" in capsys.readouterr().err
+
+
 def test_a_slice_of_the_jobs(campaign, capsys, monkeypatch):
     from shrinkwarp import cli, sweep
 
