@@ -129,11 +129,27 @@ def _curve(stats: dict, name: str):
 
 
 def _band(ax, x, y, err, *, colour, label, log=False, **kw):
+    """A line with its error band. ``log``: for a log axis, where mean - error <= 0 the band runs
+    to below the axis (its lower edge at 1e-300, clipped there), as the band 0 .. mean + error
+    does on a linear axis. The band's lower edge does not enter the data limits (a lower edge near
+    zero, mean - error cancelling to round-off, would stretch a log axis over decades):
+    ``_log_bottom`` sets the bottom."""
+    from matplotlib.collections import PolyCollection
+
     (line,) = ax.plot(x, y, color=colour, label=label, **kw)
-    lo = y - err
-    if log:
-        lo = np.where(lo > 0, lo, np.nan)
-    ax.fill_between(x, lo, y + err, color=colour, alpha=0.25, lw=0)
+    lo, hi = y - err, y + err
+    if not log:
+        ax.fill_between(x, lo, hi, color=colour, alpha=0.25, lw=0)
+        return line
+    lo = np.where(lo > 0, lo, 1e-300)
+    ok = np.isfinite(x) & np.isfinite(lo) & np.isfinite(hi) & (hi > 0)
+    # one polygon per run of drawable points, as fill_between splits at NaN
+    cuts = np.flatnonzero(np.diff(ok.astype(int))) + 1
+    polygons = [np.concatenate([np.column_stack([x[run], lo[run]]), np.column_stack([x[run], hi[run]])[::-1]])
+                for run in np.split(np.arange(len(x)), cuts) if ok[run[0]] and len(run) > 1]
+    ax.add_collection(PolyCollection(polygons, facecolors=colour, alpha=0.25, linewidths=0), autolim=False)
+    ax.update_datalim(np.column_stack([x[ok], hi[ok]]))
+    ax.autoscale_view()
     return line
 
 

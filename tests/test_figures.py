@@ -215,6 +215,28 @@ def test_collapse_inset_goes_where_the_curves_are_not():
         assert figures._emptiest_corners(ax, [gap], "upper left")[0] == "upper left"
 
 
+def test_log_band_reaches_below_the_axis_where_the_error_exceeds_the_mean():
+    from matplotlib.figure import Figure
+
+    ax = Figure().add_subplot(1, 1, 1)
+    x = np.linspace(0.0, 1.0, 6)
+    y = np.array([0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0])
+    err = np.array([0.0, 1e-4 * (1 - 1e-15), 2e-3, 1e-3, 1e-2, 0.1])  # mean - error: 0, round-off, < 0, > 0
+    figures._band(ax, x, y, err, colour="C0", label="y", log=True)
+    ax.set_yscale("log")
+    figures._log_bottom(ax, [y])
+    (band,) = ax.collections
+    (polygon,) = [p.vertices for p in band.get_paths()]  # one run: the first point (y + error = 0) left out
+    lower = polygon[: len(polygon) // 2]
+    assert np.allclose(lower[:, 0], x[1:])
+    assert 0 < lower[0, 1] < 1e-18 and lower[1, 1] == 1e-300
+    np.testing.assert_allclose(lower[2:, 1], [1e-2 - 1e-3, 1e-1 - 1e-2, 0.9], rtol=1e-12)
+    # the axis: from a third of the smallest positive mean to just above the largest upper edge,
+    # not stretched towards 1e-300 or the round-off lower edge
+    bottom, top = ax.get_ylim()
+    assert bottom == pytest.approx(1e-4 / 3) and 1.1 < top < 2.0
+
+
 def test_figure_functions_take_loaded_data(drawn, campaign):
     from matplotlib.figure import Figure
 
