@@ -161,8 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--throughput", action="append", default=None, metavar="RATE|FILE.json",
                     help="for the dry run's time estimate: cell-steps per second of one worker, a `shrinkwarp bench` "
                          "JSON file (the mean of its two phases), or a `sweep --record` file (the cell-steps per "
-                         "second of solve time its jobs reached, per radius, for jobs of those radii; low where "
-                         "slices shared a GPU); may be given several times, records taking precedence")
+                         "second of solve time its jobs reached, per radius and device kind, for jobs of those; "
+                         "low where slices shared a GPU); may be given several times, records taking precedence")
     sw.add_argument("--strain-estimate", default="0.03",
                     help="shrinkage at which a realisation stops, for the dry run's estimate (default 0.03; "
                          "an [[override]] with strain_estimate sets it for its grid points)")
@@ -428,6 +428,13 @@ def _cmd_sweep(args) -> int:
         from .sweep import estimate_cell_steps, stale_reason
 
         rate, per_radius, measured = _throughputs(args.throughput or [], radius_of)
+
+        def rate_of(job):  # (cell-steps per second, where it comes from) or (None, None)
+            key = (_device_kind(job.params.device), job.params.radius)
+            if key in per_radius:
+                return per_radius[key], "record"
+            return (rate, "given") if rate else (None, None)
+
         strain = _number(args.strain_estimate, "strain_estimate", float, "a number in (0, 1)", lambda v: 0 < v < 1)
         total = seconds = 0.0
         for job in jobs:
@@ -435,7 +442,7 @@ def _cmd_sweep(args) -> int:
             done = is_complete(job.path)
             stale = stale_reason(job) if done else None
             cost = estimate_cell_steps(job, strain=job.strain_estimate or strain)
-            job_rate = per_radius.get(p.radius, rate)
+            job_rate, _ = rate_of(job)
             if not done:
                 total += cost
                 seconds += cost / job_rate if job_rate else 0.0
@@ -447,16 +454,21 @@ def _cmd_sweep(args) -> int:
                   f"-> {job.path} [{f'stale: {stale}' if stale else 'done' if done else _to_do(job)}]")
         left = [j for j in jobs if not is_complete(j.path)]
         summary = f"{len(jobs)} jobs, {len(left)} to run, ~{total:.3g} cell-steps"
-        unrated = sorted({j.params.radius for j in left if per_radius.get(j.params.radius, rate) is None})
-        if rate or per_radius:
-            summary += f", ~{seconds / 3600:.2f} h of one worker"
-            if per_radius:
-                summary += " (recorded: " + ", ".join(f"R = {r:g} at {v:.3g}" for r, v in sorted(per_radius.items()))
-                summary += f"; other R at {rate:.3g} cell-steps/s)" if rate else " cell-steps/s)"
+        if args.throughput and left:
+            sources = {(_device_kind(j.params.device), j.params.radius): rate_of(j) for j in left}
+            recorded = sorted((k, v) for k, (v, how) in sources.items() if how == "record")
+            unrated = sorted({r for (_, r), (v, _) in sources.items() if v is None})
+            if len(unrated) == len(sources):
+                summary += "; no time estimate"
             else:
-                summary += f" at {rate:.3g} cell-steps/s"
+                summary += f", ~{seconds / 3600:.2f} h of one worker ("
+                parts = [f"R = {r:g} ({kind}) at {v:.3g}" for (kind, r), v in recorded]
+                if any(how == "given" for _, how in sources.values()):
+                    parts.append(f"{'other R' if recorded else 'every R'} at {rate:.3g}")
+                summary += ("recorded: " if recorded else "") + "; ".join(parts) + " cell-steps/s)"
             if unrated:
-                summary += f"; not counted: the jobs of R = {', '.join(f'{r:g}' for r in unrated)} (no throughput for them)"
+                summary += (f"; the jobs of R = {', '.join(f'{r:g}' for r in unrated)} have no throughput "
+                            "(no record of that radius and device, no number or bench file) and no time")
         print(summary)
         return 0
     if args.serial:
@@ -484,11 +496,16 @@ def _to_do(job) -> str:
     return "to resume from its checkpoint" if checkpoint_path(job.path).is_file() else "to run"
 
 
+def _device_kind(device: str) -> str:
+    return "cuda" if str(device).startswith("cuda") else "cpu"
+
+
 def _throughputs(texts, radius_of):
     """The dry run's throughputs from the --throughput arguments: one rate (the last number or
-    bench file given; None without one), the cell-steps per second of solve time per radius of the
-    `sweep --record` files given (their jobs of this campaign that ran or resumed, pooled), and
-    per recorded job its (cell-steps, solve time)."""
+    bench file given; None without one); from the `sweep --record` files given, the cell-steps
+    per second of solve time per (device kind, radius), pooled over their jobs of this campaign
+    that ran or resumed (a job recorded in several files, as a resumed one is, counts each time);
+    and per recorded job its pooled (cell-steps, solve time)."""
     import json
 
     rate, sums, measured = None, {}, {}
@@ -502,17 +519,22 @@ def _throughputs(texts, radius_of):
             data = json.loads(path.read_text())
             if "records" in data:  # a sweep --record file
                 for r in data["records"]:
-                    if r["status"] in ("ran", "resumed") and r["job"] in radius_of and r["solve_time"] > 0:
-                        measured[r["job"]] = (float(r["cell_steps"]), float(r["solve_time"]))
+                    if r["status"] not in ("ran", "resumed") or r["job"] not in radius_of:
+                        continue
+                    cells, secs = float(r["cell_steps"]), float(r["solve_time"])
+                    if not (cells > 0 and secs > 0 and math.isfinite(cells / secs)):
+                        continue
+                    c, t = measured.get(r["job"], (0.0, 0.0))
+                    measured[r["job"]] = (c + cells, t + secs)
+                    key = (_device_kind(r.get("device", "")), radius_of[r["job"]])
+                    c, t = sums.get(key, (0.0, 0.0))
+                    sums[key] = (c + cells, t + secs)
             else:
                 rate = float(np.mean([ph["cell_steps_per_second"] for ph in data["phases"].values()]))
         except (ValueError, KeyError, TypeError, AttributeError):
             raise ParameterError("throughput", "a number, or a `shrinkwarp bench` or `sweep --record` JSON file",
                                  text) from None
-    for name, (cells, secs) in measured.items():
-        c, t = sums.get(radius_of[name], (0.0, 0.0))
-        sums[radius_of[name]] = (c + cells, t + secs)
-    return rate, {r: c / t for r, (c, t) in sums.items()}, measured
+    return rate, {k: c / t for k, (c, t) in sums.items()}, measured
 
 
 def _check_output(path: Path):

@@ -146,7 +146,7 @@ def _band(ax, x, y, err, *, colour, label, log=False, **kw):
     # one polygon per run of drawable points, as fill_between splits at NaN
     cuts = np.flatnonzero(np.diff(ok.astype(int))) + 1
     polygons = [np.concatenate([np.column_stack([x[run], lo[run]]), np.column_stack([x[run], hi[run]])[::-1]])
-                for run in np.split(np.arange(len(x)), cuts) if ok[run[0]] and len(run) > 1]
+                for run in np.split(np.arange(len(x)), cuts) if len(run) > 1 and ok[run[0]]]
     ax.add_collection(PolyCollection(polygons, facecolors=colour, alpha=0.25, linewidths=0), autolim=False)
     ax.update_datalim(np.column_stack([x[ok], hi[ok]]))
     ax.autoscale_view()
@@ -721,11 +721,13 @@ def fig6_largest_fragments(stats_list, fig, *, log: bool = False):
     if not stats_list:
         raise ValueError("fig6 needs at least one statistics dict")
     axes = np.atleast_1d(fig.subplots(1, len(stats_list), sharey=True)).ravel()
+    drawn = []
     for k, (ax, s) in enumerate(zip(axes, stats_list)):
         for name, label, colour in (("m_max", r"$\langle M_{max}\rangle/M_0$", "C0"),
                                     ("m_second", r"$\langle M_{max}^{2nd}\rangle/M_0$", "C1")):
             d, y, e = _curve(s, name)
             _band(ax, d, y, e, colour=colour, label=label, log=log)
+            drawn.append(y)
         crit = s["critical"]
         ax.axvline(float(crit["d_second"]), color="C1", ls="--", lw=1, label=r"max of $M_{max}^{2nd}$")
         ax.axvline(float(crit["d_c"]), color="k", ls=":", lw=1, label=r"$d_c$ (max of $M_{av}$)")
@@ -736,6 +738,8 @@ def fig6_largest_fragments(stats_list, fig, *, log: bool = False):
         title += ", percolation" if _is_percolation(s) else f", {_ADHESION} = {_attr(s, 'adhesion'):g}"
         ax.set_title(title, fontsize=9)
         _panel_label(ax, k, inside=False)
+    if log:
+        _log_bottom(axes[0], drawn)  # the panels share their y axis
     axes[0].set_ylabel("mass / $M_0$")
     axes[0].legend(fontsize=7, loc="center right")
     return fig

@@ -235,6 +235,10 @@ def test_log_band_reaches_below_the_axis_where_the_error_exceeds_the_mean():
     # not stretched towards 1e-300 or the round-off lower edge
     bottom, top = ax.get_ylim()
     assert bottom == pytest.approx(1e-4 / 3) and 1.1 < top < 2.0
+    # nothing to draw: a line without a band, no error
+    ax = Figure().add_subplot(1, 1, 1)
+    figures._band(ax, np.array([]), np.array([]), np.array([]), colour="C0", label="none", log=True)
+    assert not ax.collections[0].get_paths()
 
 
 def test_figure_functions_take_loaded_data(drawn, campaign):
@@ -249,6 +253,12 @@ def test_figure_functions_take_loaded_data(drawn, campaign):
     assert (~pattern.intact_at(0.2)).sum() == int(np.floor(0.2 * pattern.num_beams + 1e-9))
     with pytest.raises(ValueError, match="was not reached"):
         figures.fig3_time_evolution(pattern, [0.1, 0.9], Figure())
+    # Fig. 6 on log axes (shared by its panels): the bottom a third below the smallest mean
+    points = [read_stats(f) for f in sorted((out / "stats").glob("tiny_adhesion0.08_radius*_stats.h5"))[:2]]
+    fig = figures.fig6_largest_fragments(points, Figure(), log=True)
+    smallest = min(np.nanmin(np.where(y > 0, y, np.nan)) for p in points
+                   for y in (figures._curve(p, "m_max")[1], figures._curve(p, "m_second")[1]))
+    assert len(fig.axes) == 2 and fig.axes[1].get_ylim()[0] == pytest.approx(smallest / 3)
     result = json.loads((out / "collapse_adhesion0.08.json").read_text())
     p = figures.collapse_parameters(result)
     assert p["fit"] == "joint" and np.isfinite(p["gamma_nu"]) and len(p["sizes"]) == 3

@@ -160,26 +160,41 @@ def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
     from shrinkwarp import cli
     from shrinkwarp.sweep import estimate_cell_steps
 
-    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
-    record = tmp_path / "record.json"
-    record.write_text(json.dumps({"records": [
-        {"job": "t_radius5_s00000", "status": "ran", "cell_steps": 3e6, "solve_time": 2.0},
-        {"job": "t_radius5_s00002", "status": "resumed", "cell_steps": 1e6, "solve_time": 2.0},
-        {"job": "t_radius6_s00000", "status": "failed", "error": "boom"},
-        {"job": "other_campaign_job", "status": "ran", "cell_steps": 1e9, "solve_time": 1.0}]}))
-    # R = 5 at the pooled 4e6 / 4 s = 1e6 cell-steps/s; R = 6 has no throughput and is not counted
-    assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", str(record)]) == 0
-    out = capsys.readouterr().out.strip().splitlines()
+    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)  # on the CPU, R = 5 and 6
     cost = [estimate_cell_steps(j, strain=0.03) for j in jobs]
-    assert f"~{cost[0] / 1e6:.0f} s (recorded: 3e+06 cell-steps in 2 s)" in out[0]
-    assert "(recorded:" in out[1] and ", ~" not in out[2].split("cell-steps")[1]
-    assert f"~{(cost[0] + cost[1]) / 1e6 / 3600:.2f} h of one worker (recorded: R = 5 at 1e+06 cell-steps/s)" in out[-1]
-    assert out[-1].endswith("not counted: the jobs of R = 6 (no throughput for them)")
+
+    def dry(*throughputs, jobs=None):
+        args = ["sweep", str(campaign), "--dry-run"] + [a for t in throughputs for a in ("--throughput", str(t))]
+        assert cli.main(args + (["--jobs", jobs] if jobs else [])) == 0
+        return capsys.readouterr().out.strip().splitlines()
+
+    record = tmp_path / "record.json"
+    ran = {"status": "ran", "device": "cpu"}
+    record.write_text(json.dumps({"records": [
+        {"job": "t_radius5_s00000", **ran, "cell_steps": 3e6, "solve_time": 1.0},
+        {"job": "t_radius5_s00002", **ran, "status": "resumed", "cell_steps": 1e6, "solve_time": 3.0},
+        {"job": "t_radius6_s00000", "status": "failed", "error": "boom"},
+        {"job": "t_radius6_s00002", **ran, "cell_steps": 0, "solve_time": 2.0},       # no rate from it
+        {"job": "t_radius6_s00000", **ran, "device": "cuda:0", "cell_steps": 1e9, "solve_time": 1.0},
+        {"job": "other_campaign_job", **ran, "cell_steps": 1e9, "solve_time": 1.0}]}))
+    # R = 5 at the pooled 4e6 cell-steps / 4 s (not the mean of the jobs' rates, 1.67e6); R = 6 has
+    # no CPU throughput (its record is of a GPU, the other made no cell-steps): no time for it
+    out = dry(record)
+    assert f"~{cost[0] / 1e6:.0f} s (recorded: 3e+06 cell-steps in 1 s)" in out[0]
+    assert "(recorded: 1e+06 cell-steps in 3 s)" in out[1] and ", ~" not in out[3].split("cell-steps")[1]
+    assert f"~{(cost[0] + cost[1]) / 1e6 / 3600:.2f} h of one worker (recorded: R = 5 (cpu) at 1e+06 cell-steps/s)" in out[-1]
+    assert out[-1].endswith("; the jobs of R = 6 have no throughput (no record of that radius and device, "
+                            "no number or bench file) and no time")
     # a number beside it rates the other radii
-    assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "2e6", "--throughput", str(record)]) == 0
-    out = capsys.readouterr().out.strip().splitlines()
     hours = ((cost[0] + cost[1]) / 1e6 + (cost[2] + cost[3]) / 2e6) / 3600
-    assert f"~{hours:.2f} h of one worker (recorded: R = 5 at 1e+06; other R at 2e+06 cell-steps/s)" in out[-1]
+    assert f"~{hours:.2f} h of one worker (recorded: R = 5 (cpu) at 1e+06; other R at 2e+06 cell-steps/s)" in \
+        dry("2e6", record)[-1]
+    # a slice none of whose radii has a throughput: no estimate, and no word of the other radii
+    out = dry(record, jobs="t_radius6_*")
+    assert out[-1] == "2 jobs, 2 to run, ~%.3g cell-steps; no time estimate; the jobs of R = 6 have no " \
+        "throughput (no record of that radius and device, no number or bench file) and no time" % (cost[2] + cost[3])
+    assert dry("2e6", jobs="t_radius6_*")[-1].endswith(f"~{(cost[2] + cost[3]) / 2e6 / 3600:.2f} h of one worker "
+                                                       "(every R at 2e+06 cell-steps/s)")
     record.write_text("{\"records\": [{\"job\": 1}]}")
     assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", str(record)]) == 2
     assert "sweep --record" in capsys.readouterr().err
