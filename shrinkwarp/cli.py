@@ -437,6 +437,7 @@ def _cmd_sweep(args) -> int:
 
         strain = _number(args.strain_estimate, "strain_estimate", float, "a number in (0, 1)", lambda v: 0 < v < 1)
         total = seconds = 0.0
+        left = []  # the jobs to run (each file is opened once)
         for job in jobs:
             p = job.params
             done = is_complete(job.path)
@@ -444,6 +445,7 @@ def _cmd_sweep(args) -> int:
             cost = estimate_cell_steps(job, strain=job.strain_estimate or strain)
             job_rate, _ = rate_of(job)
             if not done:
+                left.append(job)
                 total += cost
                 seconds += cost / job_rate if job_rate else 0.0
             eta = f", ~{cost / job_rate:.0f} s" if job_rate else ""
@@ -452,7 +454,6 @@ def _cmd_sweep(args) -> int:
             print(f"{job.name}: R = {p.radius:g}, adhesion = {p.adhesion:g}, realisations "
                   f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device}, ~{cost:.2g} cell-steps{eta} "
                   f"-> {job.path} [{f'stale: {stale}' if stale else 'done' if done else _to_do(job)}]")
-        left = [j for j in jobs if not is_complete(j.path)]
         summary = f"{len(jobs)} jobs, {len(left)} to run, ~{total:.3g} cell-steps"
         if args.throughput and left:
             sources = {(_device_kind(j.params.device), j.params.radius): rate_of(j) for j in left}
