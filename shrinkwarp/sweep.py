@@ -378,6 +378,18 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
     return records
 
 
+def local_cluster(n_workers: int):
+    """A LocalCluster of ``n_workers`` single-threaded worker processes, without a dashboard.
+
+    The scheduler still serves HTTP (health checks, metrics), by default on port 8787, and warns when
+    that port is taken, as by a second sweep on the same machine; a free loopback port avoids both.
+    """
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+
+
 def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | None = None,
               device_count: int | None = None, progress: bool = True, retries: int = 3,
               record=None) -> list[dict]:
@@ -390,7 +402,7 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
     after every job (so a killed sweep keeps what it did); not written when every job was already
     finished.
     """
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, as_completed
     from tqdm.auto import tqdm
 
     started = time.time()
@@ -414,7 +426,7 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
             raise ParameterError("--gpus", "CUDA jobs only: these run on the CPU (size them with --workers)",
                                  device_count)
         n = device_count if uses_cuda else (workers or 2)
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = local_cluster(n)
         client = Client(cluster)
     else:
         client = Client(scheduler)

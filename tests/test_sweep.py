@@ -1,16 +1,19 @@
 """Sweeps on a 2-worker dask LocalCluster: completion, a worker killed mid-job, reruns that do no work."""
 
+import contextlib
 import os
 import signal
+import socket
 import threading
 import time
+import warnings
 
 import numpy as np
 import pytest
 
 from shrinkwarp.params import ParameterError
 from shrinkwarp.run import checkpoint_path, run_ensemble
-from shrinkwarp.sweep import expand_jobs, load_campaign, run_sweep
+from shrinkwarp.sweep import expand_jobs, load_campaign, local_cluster, run_sweep
 from test_run import _datasets
 
 distributed = pytest.importorskip("distributed")
@@ -77,7 +80,7 @@ def test_bad_campaigns(tmp_path, text, name):
 
 def test_sweep_survives_a_killed_worker_and_reruns_do_nothing(campaign):
     jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    cluster = local_cluster(2)
     client = distributed.Client(cluster)
     killed = []
 
@@ -311,8 +314,16 @@ def test_sweep_record_and_gpu_count(campaign, capsys, monkeypatch):
     from shrinkwarp import cli, device, sweep
 
     record = campaign.parent / "record.json"
-    assert cli.main(["sweep", str(campaign), "--quiet", "--workers", "2", "--jobs", "t_radius5_*",
-                     "--record", str(record)]) == 0
+    # with port 8787 taken (as by another sweep's cluster), the sweep's cluster starts without a warning
+    taken = socket.socket()
+    with contextlib.suppress(OSError):
+        taken.bind(("127.0.0.1", 8787))
+        taken.listen()
+    with taken, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert cli.main(["sweep", str(campaign), "--quiet", "--workers", "2", "--jobs", "t_radius5_*",
+                         "--record", str(record)]) == 0
+    assert not [w for w in caught if "already in use" in str(w.message)]
     assert capsys.readouterr().out.strip().endswith(f"wrote {record}")
     data = json.loads(record.read_text())
     t = data["timing"]
