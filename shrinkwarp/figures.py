@@ -130,10 +130,10 @@ def _curve(stats: dict, name: str):
 
 def _band(ax, x, y, err, *, colour, label, log=False, **kw):
     """A line with its error band. ``log``: for a log axis, where mean - error <= 0 the band runs
-    to below the axis (its lower edge at 1e-300, clipped there), as the band 0 .. mean + error
-    does on a linear axis. The band's lower edge does not enter the data limits (a lower edge near
-    zero, mean - error cancelling to round-off, would stretch a log axis over decades):
-    ``_log_bottom`` sets the bottom."""
+    to below the axis (its lower edge at 1e-300 until ``_log_bottom`` raises it to three decades
+    below the axis), as the band 0 .. mean + error does on a linear axis. The band's lower edge
+    does not enter the data limits (a lower edge near zero, mean - error cancelling to round-off,
+    would stretch a log axis over decades): ``_log_bottom`` sets the bottom."""
     from matplotlib.collections import PolyCollection
 
     (line,) = ax.plot(x, y, color=colour, label=label, **kw)
@@ -147,7 +147,9 @@ def _band(ax, x, y, err, *, colour, label, log=False, **kw):
     cuts = np.flatnonzero(np.diff(ok.astype(int))) + 1
     polygons = [np.concatenate([np.column_stack([x[run], lo[run]]), np.column_stack([x[run], hi[run]])[::-1]])
                 for run in np.split(np.arange(len(x)), cuts) if len(run) > 1 and ok[run[0]]]
-    ax.add_collection(PolyCollection(polygons, facecolors=colour, alpha=0.25, linewidths=0), autolim=False)
+    band = PolyCollection(polygons, facecolors=colour, alpha=0.25, linewidths=0)
+    band.log_band = True  # for _log_bottom
+    ax.add_collection(band, autolim=False)
     ax.update_datalim(np.column_stack([x[ok], hi[ok]]))
     ax.autoscale_view()
     return line
@@ -156,11 +158,21 @@ def _band(ax, x, y, err, *, colour, label, log=False, **kw):
 def _log_bottom(ax, curves):
     """Bottom of a log axis a third below the smallest positive value of ``curves``: an error
     band whose lower edge is near zero (one realisation of K holds a fragment: mean - error
-    cancels to round-off) runs off the axis instead of stretching it to 1e-20."""
+    cancels to round-off) runs off the axis instead of stretching it to 1e-20. The lower edges of
+    the log bands of ``ax`` and of the axes sharing its y axis are then raised to at least three
+    decades below the bottom: still off the axis, but not hundreds of decades off the page (a PDF
+    viewer may refuse coordinates beyond 32767 points)."""
     positive = np.concatenate([np.asarray(c, dtype=float).ravel() for c in curves])
     positive = positive[np.isfinite(positive) & (positive > 0)]
     if len(positive):
         ax.set_ylim(bottom=positive.min() / 3)
+    floor = ax.get_ylim()[0] * 1e-3
+    for sibling in ax.get_shared_y_axes().get_siblings(ax):
+        for band in sibling.collections:
+            if getattr(band, "log_band", False):
+                for path in band.get_paths():
+                    np.maximum(path.vertices[:, 1], floor, out=path.vertices[:, 1])
+                band.stale = True
 
 
 # four corners of an axes (axes fractions: x0, y0, width, height), the first preferred on a tie

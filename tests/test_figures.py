@@ -229,12 +229,13 @@ def test_log_band_reaches_below_the_axis_where_the_error_exceeds_the_mean():
     (polygon,) = [p.vertices for p in band.get_paths()]  # one run: the first point (y + error = 0) left out
     lower = polygon[: len(polygon) // 2]
     assert np.allclose(lower[:, 0], x[1:])
-    assert 0 < lower[0, 1] < 1e-18 and lower[1, 1] == 1e-300
-    np.testing.assert_allclose(lower[2:, 1], [1e-2 - 1e-3, 1e-1 - 1e-2, 0.9], rtol=1e-12)
     # the axis: from a third of the smallest positive mean to just above the largest upper edge,
     # not stretched towards 1e-300 or the round-off lower edge
     bottom, top = ax.get_ylim()
     assert bottom == pytest.approx(1e-4 / 3) and 1.1 < top < 2.0
+    # the lower edges that were 1e-300 and round-off: three decades below the axis, not further
+    np.testing.assert_allclose(lower[:2, 1], bottom * 1e-3, rtol=1e-12)
+    np.testing.assert_allclose(lower[2:, 1], [1e-2 - 1e-3, 1e-1 - 1e-2, 0.9], rtol=1e-12)
     # nothing to draw: a line without a band, no error
     ax = Figure().add_subplot(1, 1, 1)
     figures._band(ax, np.array([]), np.array([]), np.array([]), colour="C0", label="none", log=True)
@@ -259,6 +260,10 @@ def test_figure_functions_take_loaded_data(drawn, campaign):
     smallest = min(np.nanmin(np.where(y > 0, y, np.nan)) for p in points
                    for y in (figures._curve(p, "m_max")[1], figures._curve(p, "m_second")[1]))
     assert len(fig.axes) == 2 and fig.axes[1].get_ylim()[0] == pytest.approx(smallest / 3)
+    bands = [c for a in fig.axes for c in a.collections if getattr(c, "log_band", False)]
+    assert {b.axes for b in bands} == set(fig.axes)  # both panels' bands raised, not just the first's
+    lowest = min(p.vertices[:, 1].min() for b in bands for p in b.get_paths())
+    assert lowest == pytest.approx(smallest / 3 * 1e-3)
     result = json.loads((out / "collapse_adhesion0.08.json").read_text())
     p = figures.collapse_parameters(result)
     assert p["fit"] == "joint" and np.isfinite(p["gamma_nu"]) and len(p["sizes"]) == 3
