@@ -180,15 +180,21 @@ _CORNERS = {"upper left": (0.13, 0.55, 0.4, 0.4), "lower left": (0.13, 0.12, 0.4
             "upper right": (0.55, 0.55, 0.4, 0.4), "lower right": (0.55, 0.12, 0.4, 0.4)}
 
 
-def _emptiest_corners(ax, curves, preferred: str):
+def _emptiest_corners(ax, curves, preferred: str, bands=()):
     """The corners of ``ax`` ordered by how much of ``curves`` ((x, y) pairs in data coordinates,
-    with the axes' limits and scales already set) they cover, fewest first, ``preferred`` first
-    among equals: where an inset hides the least of the curves. What a corner covers is the length
-    of line inside it (in axes coordinates, each segment sampled every 0.005, at most 2,000 times,
-    so a segment reaching far outside the axes is sampled more coarsely), plus a token 1e-6 per
-    point (so that points without segments still count), so a long jump of a step-like curve
-    counts as much as many short steps and a finely sampled stretch no more than a coarse one; a
-    point that a log axis cannot show (or a NaN) breaks the line instead of being bridged."""
+    with the axes' limits and scales already set) and of ``bands`` (collections of filled
+    polygons in data coordinates, such as ``_band``'s) they cover, fewest first, ``preferred``
+    first among equals: where an inset hides the least of the figure. What a corner covers of the
+    curves is the length of line inside it (in axes coordinates, each segment sampled every 0.005,
+    at most 2,000 times, so a segment reaching far outside the axes is sampled more coarsely),
+    plus a token 1e-6 per point (so that points without segments still count), so a long jump of
+    a step-like curve counts as much as many short steps and a finely sampled stretch no more than
+    a coarse one; a point that a log axis cannot show (or a NaN) breaks the line instead of being
+    bridged. Of the bands it covers the fraction of its area under any band (sampled on a 40 x 40
+    grid), times its width: a band over the whole corner (as one running off the bottom of a log
+    axis below a curve) counts as much as a line across it."""
+    from matplotlib.path import Path
+
     ax.get_xlim(), ax.get_ylim()  # settle a pending autoscale, which transData does not do
     to_axes = ax.transData + ax.transAxes.inverted()
     spacing = 0.005
@@ -212,12 +218,22 @@ def _emptiest_corners(ax, curves, preferred: str):
         samples.append(a[seg] + t[:, None] * (b - a)[seg])
         weights.append((length / n)[seg])
     points, weights = np.concatenate(samples), np.concatenate(weights)
+    polygons = [Path(to_axes.transform(path.vertices)) for band in bands for path in band.get_paths()
+                if len(path.vertices) > 2]
+    grid = (np.arange(40) + 0.5) / 40
 
     def covered(name):
         x0, y0, w, h = _CORNERS[name]
         inside = ((points[:, 0] >= x0) & (points[:, 0] <= x0 + w)
                   & (points[:, 1] >= y0) & (points[:, 1] <= y0 + h))
-        return round(float(weights[inside].sum()), 9)
+        length = float(weights[inside].sum())
+        if polygons:
+            cells = np.column_stack([x0 + w * np.repeat(grid, 40), y0 + h * np.tile(grid, 40)])
+            under = np.zeros(len(cells), bool)
+            for polygon in polygons:
+                under |= polygon.contains_points(cells)
+            length += w * under.mean()
+        return round(length, 9)
 
     order = [preferred] + [c for c in _CORNERS if c != preferred]
     return sorted(order, key=covered)  # stable: the preferred corner wins a tie
@@ -834,10 +850,11 @@ def _collapse_figure(stats_list, result, fig, *, quantity: str, fit: str):
     _log_bottom(ax, [y for _, y in drawn])
     ax.set_xlabel("damage d")
     ax.set_ylabel(ylabel)
-    # the inset in the corner the curves leave emptiest (lower left below the plateau of M_max,
+    # the inset in the corner the curves and their bands leave emptiest (lower left below the plateau of M_max,
     # upper left before the peak of M_av, unless a wide window moves the curves there), the
     # legend in the next emptiest
-    corners = _emptiest_corners(ax, drawn, "lower left" if quantity == "m_max" else "upper left")
+    corners = _emptiest_corners(ax, drawn, "lower left" if quantity == "m_max" else "upper left",
+                                bands=[c for c in ax.collections if getattr(c, "log_band", False)])
     inset = ax.inset_axes(_CORNERS[corners[0]])
     for k, (x, y) in enumerate(scaled):
         inset.plot(x, y, color=f"C{k}", lw=1)

@@ -213,6 +213,20 @@ def test_collapse_inset_goes_where_the_curves_are_not():
         gap = ([0.05, 0.5, 0.97], y)
         assert figures._emptiest_corners(ax, [gap], "lower right")[0] == "lower right"
         assert figures._emptiest_corners(ax, [gap], "upper left")[0] == "upper left"
+    # a band that runs off the bottom of a log axis below a curve that passes between the corners:
+    # the curve alone leaves every corner empty, the band covers the lower left
+    ax = Figure().add_subplot(1, 1, 1)
+    x = np.linspace(0.0, 0.45, 20)
+    # at axes fraction 0.523, its band's upper edge (twice the curve) at 0.548: above the lower
+    # corners (up to 0.52), below the upper ones (from 0.55)
+    y = np.full_like(x, 10 ** (0.523 * 12 - 6))
+    figures._band(ax, x, y, 1.0001 * y, colour="C0", label="y", log=True)
+    ax.set_xlim(0, 1)
+    ax.set_yscale("log")
+    ax.set_ylim(1e-6, 1e6)
+    assert figures._emptiest_corners(ax, [(x, y)], "lower left")[0] == "lower left"
+    order = figures._emptiest_corners(ax, [(x, y)], "lower left", bands=ax.collections)
+    assert order == ["upper left", "upper right", "lower right", "lower left"]
 
 
 def test_log_band_reaches_below_the_axis_where_the_error_exceeds_the_mean():
