@@ -258,7 +258,17 @@ def _critical(stats: Path) -> dict:
     from shrinkwarp.analysis.stats import read_stats
 
     c = read_stats(stats)["critical"]
-    return {"d_c": float(c["d_c"]), "d_c_err": float(c["d_c_err"])}
+    # boot_on_edge: the share of bootstrap resamples whose <M_av> peaks at the grid's end (their
+    # spread understates the error); statistics files made before it was recorded lack it
+    return {"d_c": float(c["d_c"]), "d_c_err": float(c["d_c_err"]),
+            "boot_on_edge": float(c.get("boot_on_edge", float("nan")))}
+
+
+def _d_c_text(row) -> str:
+    """d_c +- error, with the share of resamples at the grid's end where there are any."""
+    text = f"{row['d_c']:.4f} +- {row['d_c_err']:.4f}"
+    edge = row.get("boot_on_edge", 0.0)
+    return text + (f" ({100 * edge:.0f} % of resamples at the grid's end)" if edge > 0 else "")
 
 
 def report(out: Path) -> str:
@@ -274,7 +284,7 @@ def report(out: Path) -> str:
               "| <M_av> z<=2 (median z) | <M_max> z<=2 (median z) |"),
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, row in rows.items():
-        d_c = f"{row['d_c']:.4f} +- {row['d_c_err']:.4f}"
+        d_c = _d_c_text(row)
         ref = rows.get(row["reference"]) if row["reference"] else None
         if ref is None:
             lines.append(f"| {name} | | {row['device_name']} | {row['steps_mean']:,.0f} | | {d_c} | | | | | |")
@@ -360,7 +370,7 @@ def main(argv=None) -> int:
             print(f"{case.name}: failed: {type(exc).__name__}: {exc}"
                   + (f" (kept in {args.work}: {', '.join(kept)})" if kept else ""), file=sys.stderr, flush=True)
             continue
-        print(f"{case.name}: d_c = {row['d_c']:.4f} +- {row['d_c_err']:.4f}, "
+        print(f"{case.name}: d_c = {_d_c_text(row)}, "
               f"{row['steps_mean']:,.0f} {row.get('steps_are', 'steps')}, "
               f"{row['solve_time']:.1f} s, " + (f"{row['cpu_time']:.0f} s of solver time"
                                                  if "cpu_time" in row else

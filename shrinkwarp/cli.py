@@ -321,6 +321,8 @@ def _cmd_analyze(args) -> int:
         f"wrote {output}: {analysis.curves.samples} realisations, d_c = {crit.d_c:.4f} +- {crit.d_c_err:.4f} "
         f"(max of <M_av>), max of <M_max^2nd> at {crit.d_second:.4f} +- {crit.d_second_err:.4f}"
     )
+    for warning in crit.warnings():
+        print(f"shrinkwarp: warning: {warning}", file=sys.stderr)
     if analysis.run.excluded:
         print(f"shrinkwarp: warning: left out {len(analysis.run.excluded)} diverged realisation(s): "
               f"{', '.join(analysis.run.excluded)}", file=sys.stderr)

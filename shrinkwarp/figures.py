@@ -726,7 +726,9 @@ def fig5_average_mass(stats_list, fig, *, radius: float | None = None, percolati
         big = max(percolation, key=lambda s: _attr(s, "radius"))
         d_perc = float(big["critical"]["d_c"])
         text = f"bond percolation (R = {_attr(big, 'radius'):g}): $d_c$ = {d_perc:.3f}"
-        top = max(float(s["critical"]["d_c"]) + float(s["critical"].get("d_c_err", 0.0)) for s in stats_list)
+        # a point without a d_c (NaN: no peak inside its grid) does not decide
+        tops = [float(s["critical"]["d_c"]) + np.nan_to_num(float(s["critical"].get("d_c_err", 0.0))) for s in stats_list]
+        top = max((t for t in tops if np.isfinite(t)), default=np.nan)
         if d_perc <= 1.5 * top:
             ax_b.axhline(d_perc, color="k", ls="--", lw=1, label=text)
         else:  # far above the data: a line would squash them, say it in words

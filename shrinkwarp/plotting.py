@@ -149,7 +149,9 @@ def plot_analysis(analysis, prefix) -> list:
 
     fig, ax = plt.subplots(figsize=(6, 6))
     real = run.realisations[0]
-    labels = labels_at_damage(real["beam_cells"], real["break_order"], len(real["cell_area"]), crit.d_c)
+    # at d_c, or (no peak inside the grid: d_c is NaN) at the end of the grid
+    at, where = (crit.d_c, "d_c") if np.isfinite(crit.d_c) else (float(c.damage[-1]), "d (no d_c)")
+    labels = labels_at_damage(real["beam_cells"], real["break_order"], len(real["cell_area"]), at)
     with open_run(run.path) as f:
         lat = f["realisations"][real["name"]]["lattice"]
         centroid = lat["cell_centroid"][()]
@@ -161,7 +163,7 @@ def plot_analysis(analysis, prefix) -> list:
     ax.set_aspect("equal")
     ax.autoscale_view()
     ax.set_axis_off()
-    ax.set_title(f"{title}\nrealisation {real['attrs'].get('index', 0)} at d_c = {crit.d_c:.3f}: "
+    ax.set_title(f"{title}\nrealisation {real['attrs'].get('index', 0)} at {where} = {at:.3f}: "
                  f"{labels.max() + 1} fragments (undeformed cells)", fontsize=9)
     fig.tight_layout()
     written.append(f"{prefix}_pattern.png")

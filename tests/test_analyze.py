@@ -1,5 +1,7 @@
 """`shrinkwarp analyze` and `shrinkwarp percolate` end to end on small ensembles."""
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -75,3 +77,20 @@ def test_analyze_leaves_out_diverged_realisations(perc_file, tmp_path, capsys):
     assert cli.main(["analyze", str(marked), "-o", str(out), "--bootstrap", "5", "--no-plot"]) == 0
     assert "left out 1 diverged realisation(s): 00002" in capsys.readouterr().err
     assert read_stats(out)["attrs"]["samples"] == 7
+    assert json.loads(read_stats(out)["attrs"]["excluded_json"]) == ["00002"]
+
+
+def test_analyze_of_an_ensemble_stopped_before_its_peak(tmp_path, capsys):
+    """Percolation stopped at d = 0.55, before the peak of <M_av> near 2/3 (these 8 realisations'
+    mean curve is highest at the end): no d_c (NaN, with a warning) instead of the grid's end
+    with an error of 0; no p(m) at multiples of it; the pattern drawn at the end of the grid."""
+    run, out = tmp_path / "short.h5", tmp_path / "short_stats.h5"
+    assert cli.main(["percolate", "--radius", "12", "--samples", "8", "--seed", "1", "--d-max", "0.55", "--quiet",
+                     "-o", str(run)]) == 0
+    assert cli.main(["analyze", str(run), "-o", str(out), "--step", "0.01", "--bootstrap", "10"]) == 0
+    captured = capsys.readouterr()
+    assert "d_c = nan" in captured.out and "no peak inside the range" in captured.err
+    crit = read_stats(out)["critical"]
+    assert np.isnan(crit["d_c"]) and np.isnan(crit["d_c_err"]) and crit["d_c_on_edge"]
+    assert crit["boot_on_edge"] > 0.5 and not read_stats(out)["distributions"]
+    assert (tmp_path / "short_stats_pattern.png").stat().st_size > 10_000

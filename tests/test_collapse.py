@@ -47,3 +47,25 @@ def test_collapse_rejects_a_run_file(tmp_path, capsys):
     assert cli.main(["percolate", "--radius", "4", "--samples", "2", "--quiet", "-o", str(run)]) == 0
     assert cli.main(["collapse", str(run), str(run)]) == 2
     assert "not a shrinkwarp statistics file" in capsys.readouterr().err
+
+
+def test_a_size_without_d_c_stays_out_of_the_window_and_the_shift_fits(stats_files):
+    """A size whose <M_av> peaks at the end of its grid has d_c = NaN: the collapses still take
+    its curves, the window and the d_c(R) fits do not take its d_c (before: a NaN window)."""
+    import dataclasses
+
+    import numpy as np
+
+    from shrinkwarp.analysis.collapse import collapse_analysis, load_scaling_data
+
+    data = load_scaling_data(stats_files)
+    full = collapse_analysis(data, n_boot=0, grid=5)
+    assert full["dc_shift"] is not None and np.isfinite(full["dc_shift_fixed"][0])
+    lost = dataclasses.replace(data, d_c=np.array([data.d_c[0], np.nan, data.d_c[2]]),
+                               d_c_err=np.array([data.d_c_err[0], np.nan, data.d_c_err[2]]))
+    result = collapse_analysis(lost, n_boot=0, grid=5)
+    assert result["window"] == pytest.approx((min(data.d_c[[0, 2]]) - 0.1, max(data.d_c[[0, 2]]) + 0.1))
+    assert result["dc_shift"] is None and np.isnan(result["dc_shift_fixed"][0])  # two sizes left: no fit
+    assert 0.55 < result["fits"]["joint"].d_c < 0.75
+    with pytest.raises(ValueError, match="no size has a d_c"):
+        collapse_analysis(dataclasses.replace(data, d_c=np.full(3, np.nan)), n_boot=0, grid=5)

@@ -90,6 +90,9 @@ def test_paired_d_c_measures_a_peak_shift():
     # each peak on its own grid: a file whose grid ends earlier keeps its own d_c
     short = paired_d_c(grid, a, grid[:150], b[:, :150], n_boot=20)
     assert short["difference"] == pytest.approx(out["difference"], abs=1e-12)
+    # a grid that ends before b's peak: no d_c for b, so no difference (not one to the grid's end)
+    cut = paired_d_c(grid, a, grid[:90], b[:, :90], n_boot=20)
+    assert np.isnan(cut["difference"]) and np.isnan(cut["z"])
 
 
 def test_same_realisations_reads_the_run_parameters():

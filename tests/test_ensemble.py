@@ -60,6 +60,37 @@ def test_critical_damage_of_synthetic_ensemble():
     assert 0.0005 < cd.d_c_err < 0.01
 
 
+def test_critical_damage_without_a_peak_inside_the_grid_is_nan():
+    """A maximum at the end of the grid (a realisation that stopped before the peak, or curves
+    that still rise) is no measurement: NaN with a warning, not the end point with an error of 0."""
+    nb, rng = 2000, np.random.default_rng(1)
+    d = np.arange(1601) / nb
+
+    def peaked(centre, n=len(d)):
+        return _synthetic_history(nb, 50 * np.exp(-((d[:n] - centre) ** 2) / (2 * 0.04**2)))
+
+    histories = [peaked(0.2 + rng.normal(scale=0.01)) for _ in range(20)]
+    inside = critical_damage(histories, step=0.005, n_boot=100)
+    assert inside.d_c == pytest.approx(0.2, abs=0.006) and not inside.d_c_on_edge and inside.boot_on_edge == 0
+    assert inside.boot_percentiles[0] <= inside.boot_percentiles[1] <= inside.boot_percentiles[2]
+    assert inside.warnings() == []
+    # one realisation stopped at d = 0.15: the grid ends before the peak
+    early = critical_damage([*histories[1:], peaked(0.2, n=301)], step=0.005, n_boot=100)
+    assert np.isnan(early.d_c) and np.isnan(early.d_c_err) and early.d_c_on_edge
+    assert early.boot_on_edge == 1.0 and "end of the damage grid" in early.warnings()[0]
+    # curves that still rise at the end
+    rising = critical_damage([_synthetic_history(nb, d * (1 + 0.1 * k)) for k in range(5)], step=0.005, n_boot=20)
+    assert np.isnan(rising.d_c) and rising.d_c_on_edge
+    # a peak just inside the end: d_c measured, the resamples that peak at the end counted
+    near = critical_damage([peaked(0.29 + rng.normal(scale=0.02), n=601) for _ in range(8)], step=0.005, n_boot=200)
+    assert np.isfinite(near.d_c) and 0 < near.boot_on_edge < 1
+    assert "understated" in near.warnings()[0]
+    # one realisation: a d_c, but no bootstrap error (every resample is the same)
+    single = critical_damage(histories[:1], step=0.005, n_boot=50)
+    assert np.isfinite(single.d_c) and np.isnan(single.d_c_err)
+    assert single.warnings() == ["fewer than 2 realisations: no error for d_c"]
+
+
 def test_percolation_giant_fragment_disappears_near_two_thirds(tmp_path):
     path = run_percolation(Params(radius=30.0, samples=20, d_max=0.9), tmp_path / "perc.h5", progress=False)
     run = load_run(path)

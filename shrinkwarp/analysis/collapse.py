@@ -87,9 +87,14 @@ def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, 
 
     The damage window is ``d_c(R) +- half_window`` around the peaks of the sizes; search boxes
     are wide around the expected values (d_c within the window, 0.2 <= 1/nu <= 2,
-    0 <= beta/nu <= 0.6, 0.5 <= gamma/nu <= 3).
+    0 <= beta/nu <= 0.6, 0.5 <= gamma/nu <= 3). A size without a d_c (its <M_av> peaks at an end
+    of its damage grid: NaN) takes part in the collapses but not in placing the window or in the
+    d_c(R) fits, which use the sizes with a d_c and an error > 0.
     """
-    window = (float(data.d_c.min() - half_window), float(data.d_c.max() + half_window))
+    if not np.any(np.isfinite(data.d_c)):
+        raise ValueError("no size has a d_c (every <M_av> peaks at an end of its damage grid): "
+                         "the damage window cannot be placed")
+    window = (float(np.nanmin(data.d_c) - half_window), float(np.nanmax(data.d_c) + half_window))
     box = {"d_c": (window[0] + 0.3 * half_window, window[1] - 0.3 * half_window), "inv_nu": (0.2, 2.0)}
     order = _curves(data, data.m_max, window)
     sus = _curves(data, data.m_av, window)
@@ -126,33 +131,40 @@ def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, 
                 kw = dict(kind=name, exponent=(0.0, max(0.1, 2 * fit.exponent)) if name == "order"
                           else (0.5 * fit.exponent, 1.6 * fit.exponent), grid=(5, 5, 5), log=log, **near)
             boot[name] = scaling.bootstrap_collapse(resample(name), n_boot, rng=rng, **kw)
-    shift = scaling.fit_dc_shift(data.sizes, data.d_c, d_c_err=data.d_c_err) if len(data.sizes) >= 3 else None
+    ok = _with_d_c(data)
+    shift = scaling.fit_dc_shift(data.sizes[ok], data.d_c[ok], d_c_err=data.d_c_err[ok]) if ok.sum() >= 3 else None
     return {"window": window, "fits": fits, "bootstrap": boot, "dc_shift": shift, "sizes": data.sizes,
             "d_c_of_R": data.d_c, "d_c_err_of_R": data.d_c_err,
             "dc_shift_fixed": _shift_with_fixed_limit(data, fits["joint"].d_c)}
+
+
+def _with_d_c(data) -> np.ndarray:
+    """The sizes whose d_c and its error can enter a d_c(R) fit."""
+    return np.isfinite(data.d_c) & np.isfinite(data.d_c_err) & (data.d_c_err > 0)
 
 
 def _shift_with_fixed_limit(data, d_c_inf):
     """The paper's Fig. 9: d_c(R) - d_c(inf) = A R^(-1/nu) with d_c(inf) taken from the collapse.
 
     Returns (A, A_err, inv_nu, inv_nu_err), NaN where the fit cannot be made (fewer than three
-    sizes, or a fit that does not converge, e.g. when d_c(R) - d_c(inf) changes sign).
+    sizes with a d_c and an error, or a fit that does not converge, e.g. when d_c(R) - d_c(inf)
+    changes sign). The errors take d_c(inf) as exact.
     """
     import warnings
 
     from scipy.optimize import OptimizeWarning, curve_fit
 
     nan = (np.nan,) * 4
-    if len(data.sizes) < 3:
+    ok = _with_d_c(data)
+    if ok.sum() < 3:
         return nan
-    diff = data.d_c - d_c_inf
-    sigma = data.d_c_err if np.all(data.d_c_err > 0) else None
-    guess = (diff[0] * data.sizes[0] ** 0.75, 0.75)
+    sizes, diff, sigma = data.sizes[ok], data.d_c[ok] - d_c_inf, data.d_c_err[ok]
+    guess = (diff[0] * sizes[0] ** 0.75, 0.75)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", OptimizeWarning)  # reported as NaN errors instead
-            (a, x), cov = curve_fit(lambda r, a, x: a * r ** (-x), data.sizes, diff, p0=guess, sigma=sigma,
-                                    absolute_sigma=sigma is not None, maxfev=20000)
+            (a, x), cov = curve_fit(lambda r, a, x: a * r ** (-x), sizes, diff, p0=guess, sigma=sigma,
+                                    absolute_sigma=True, maxfev=20000)
     except (RuntimeError, ValueError):
         return nan
     err = np.sqrt(np.diag(cov)) if np.all(np.isfinite(cov)) else (np.nan, np.nan)

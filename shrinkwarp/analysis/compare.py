@@ -25,7 +25,7 @@ import json
 import numpy as np
 from scipy.stats import permutation_test
 
-from .ensemble import peak_position
+from .ensemble import peak_on_edge, peak_position
 from .stats import read_stats
 
 __all__ = ["compare_stats", "curve_test", "paired_d_c", "same_realisations"]
@@ -109,13 +109,16 @@ def paired_d_c(grid_a, m_av_a, grid_b, m_av_b, *, n_boot: int = 1000, seed: int 
     """d_c(b) - d_c(a) with a bootstrap that resamples the realisations of both runs together.
 
     Each run's peak is taken on its own grid (the grids may end at different damages), so the
-    difference is that of the two files' d_c.
+    difference is that of the two files' d_c; NaN when either mean curve peaks at an end of its
+    grid (no d_c there, as in ``critical_damage``).
     """
     m_av_a, m_av_b = np.asarray(m_av_a, dtype=float), np.asarray(m_av_b, dtype=float)
     grid_a, grid_b = np.asarray(grid_a)[: m_av_a.shape[1]], np.asarray(grid_b)[: m_av_b.shape[1]]
     k = m_av_a.shape[0]
     if m_av_b.shape[0] != k or k < 2:
         raise ValueError("paired_d_c needs the same realisations (at least 2) in both runs")
+    if peak_on_edge(m_av_a.mean(axis=0)) or peak_on_edge(m_av_b.mean(axis=0)):
+        return {"difference": float("nan"), "err": float("nan"), "z": float("nan")}
     diff = peak_position(grid_b, m_av_b.mean(axis=0)) - peak_position(grid_a, m_av_a.mean(axis=0))
     rng = np.random.default_rng(seed)
     boot = np.empty(n_boot)

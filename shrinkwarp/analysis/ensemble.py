@@ -4,7 +4,10 @@ Every realisation's fragment history is a step function of damage; it is sampled
 (``0, step, 2 step, ...`` up to the smallest final damage of the ensemble, so that every point
 averages all K realisations) and averaged with its standard error. d_c(R) is the position of the
 maximum of <M_av>(d), refined by a parabola through the highest grid point and its neighbours,
-with a bootstrap error over realisations (MODEL.md section 6).
+with a bootstrap error over realisations (MODEL.md section 6). A maximum at an end of the grid
+is no measurement (the peak lies beyond the smallest final damage, or there is none): d_c is
+then NaN, and the share of bootstrap resamples that peak at an end is recorded, since their
+spread understates the error.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import numpy as np
 
 from .fragments import FragmentHistory
 
-__all__ = ["EnsembleCurves", "ensemble_curves", "peak_position", "CriticalDamage", "critical_damage"]
+__all__ = ["EnsembleCurves", "ensemble_curves", "peak_position", "peak_on_edge", "CriticalDamage", "critical_damage"]
 
 CURVES = ("m_max", "m_second", "m_av", "m_av_m0", "n_fragments")
 
@@ -79,14 +82,21 @@ def ensemble_curves(histories: list[FragmentHistory], *, step: float = 0.002) ->
     return EnsembleCurves(damage=grid, samples=k, errors=errors, per_realisation=per, **means)
 
 
+def peak_on_edge(y: np.ndarray) -> bool:
+    """Whether the (first) maximum of y lies at its first or last point: no peak inside the range."""
+    k = int(np.argmax(y))
+    return k == 0 or k == len(y) - 1
+
+
 def peak_position(x: np.ndarray, y: np.ndarray) -> float:
-    """Position of the maximum of y(x), refined by the parabola through the top point and its neighbours."""
+    """Position of the maximum of y(x), refined by the parabola through the top point and its
+    neighbours; a maximum at an end point (``peak_on_edge``) is returned as that point."""
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if len(x) < 3 or len(x) != len(y) or not np.all(np.isfinite(y)):
         raise ValueError("peak_position needs at least 3 finite points of equal-length x and y")
     k = int(np.argmax(y))
-    if k == 0 or k == len(y) - 1:
-        return float(x[k])  # maximum on the edge: no bracket to refine
+    if peak_on_edge(y):
+        return float(x[k])  # no bracket to refine
     x0, x1, x2 = x[k - 1 : k + 2]
     y0, y1, y2 = y[k - 1 : k + 2]
     denom = (x0 - x1) * (x0 - x2) * (x1 - x2)
@@ -101,7 +111,13 @@ def peak_position(x: np.ndarray, y: np.ndarray) -> float:
 class CriticalDamage:
     """d_c from the maximum of <M_av> and, for comparison, the maximum of <M_max^2nd>.
 
-    Errors are bootstrap standard deviations over realisations (``n_boot`` resamples).
+    Errors are bootstrap standard deviations over realisations (``n_boot`` resamples; NaN for
+    fewer than 2 realisations, where every resample is the same). A maximum of the ensemble curve
+    at an end of the damage grid (``d_c_on_edge``, ``d_second_on_edge``) gives NaN for the
+    position and its error. ``boot_on_edge``: the fraction of resamples whose <M_av> peaks at an
+    end of the grid (they enter ``boot_d_c`` at the end point, so where it is not 0 the spread
+    understates the error); ``boot_percentiles``: the 16th, 50th and 84th percentiles of
+    ``boot_d_c`` (the bootstrap distribution may have two peaks, which a standard deviation hides).
     """
 
     d_c: float
@@ -111,6 +127,23 @@ class CriticalDamage:
     peak_m_av: float
     n_boot: int
     boot_d_c: np.ndarray
+    d_c_on_edge: bool = False
+    d_second_on_edge: bool = False
+    boot_on_edge: float = 0.0
+    boot_percentiles: tuple = (float("nan"),) * 3
+
+    def warnings(self) -> list[str]:
+        """What a reader of d_c should be told: a peak at the grid's end, resamples there, K < 2."""
+        out = []
+        if self.d_c_on_edge:
+            out.append("the maximum of <M_av> lies at an end of the damage grid: no peak inside the range "
+                       "(run to a larger d_max, or d_c is beyond the smallest final damage); d_c is NaN")
+        elif self.boot_on_edge > 0:
+            out.append(f"{self.boot_on_edge:.1%} of the {self.n_boot} bootstrap resamples peak at an end of the "
+                       "damage grid: the error of d_c is understated")
+        if self.n_boot > 0 and not np.isfinite(self.d_c_err) and not self.d_c_on_edge:
+            out.append("fewer than 2 realisations: no error for d_c")
+        return out
 
 
 def critical_damage(histories, *, step: float = 0.002, n_boot: int = 200, seed: int = 0) -> CriticalDamage:
@@ -118,22 +151,33 @@ def critical_damage(histories, *, step: float = 0.002, n_boot: int = 200, seed: 
     grid = damage_grid(histories, step)
     per = _sampled(histories, grid)
     m_av, m_second = per["m_av"], per["m_second"]
-    d_c = peak_position(grid, m_av.mean(axis=0))
-    d_second = peak_position(grid, m_second.mean(axis=0))
+    c_edge, s_edge = peak_on_edge(m_av.mean(axis=0)), peak_on_edge(m_second.mean(axis=0))
+    nan = float("nan")
+    d_c = nan if c_edge else peak_position(grid, m_av.mean(axis=0))
+    d_second = nan if s_edge else peak_position(grid, m_second.mean(axis=0))
     rng = np.random.default_rng(seed)
     k = len(histories)
     boot_c, boot_s = np.empty(n_boot), np.empty(n_boot)
+    edge = np.zeros(n_boot, bool)
     for b in range(n_boot):
         pick = rng.integers(0, k, k)
-        boot_c[b] = peak_position(grid, m_av[pick].mean(axis=0))
+        curve = m_av[pick].mean(axis=0)
+        boot_c[b], edge[b] = peak_position(grid, curve), peak_on_edge(curve)
         boot_s[b] = peak_position(grid, m_second[pick].mean(axis=0))
-    spread = (lambda v: float(np.std(v, ddof=1))) if n_boot > 1 else (lambda v: float("nan"))
+
+    def spread(v, on_edge):
+        return float(np.std(v, ddof=1)) if n_boot > 1 and k > 1 and not on_edge else nan
+
     return CriticalDamage(
         d_c=d_c,
-        d_c_err=spread(boot_c),
+        d_c_err=spread(boot_c, c_edge),
         d_second=d_second,
-        d_second_err=spread(boot_s),
+        d_second_err=spread(boot_s, s_edge),
         peak_m_av=float(m_av.mean(axis=0).max()),
         n_boot=n_boot,
         boot_d_c=boot_c,
+        d_c_on_edge=c_edge,
+        d_second_on_edge=s_edge,
+        boot_on_edge=float(edge.mean()) if n_boot else 0.0,
+        boot_percentiles=tuple(float(v) for v in np.percentile(boot_c, [16, 50, 84])) if n_boot else (nan,) * 3,
     )

@@ -4,12 +4,15 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
 
     /               attrs: format, format_version, complete, source, sources_json (every run
                     file pooled, a JSON list), source_mode, radius, adhesion, samples, delta,
-                    step, n_boot, shrinkwarp_version, params_json
+                    step, n_boot, shrinkwarp_version, params_json, excluded_json (the diverged
+                    realisations left out, a JSON list)
     /curves/        damage, m_max, m_second, m_av, m_av_m0, n_fragments and <name>_err
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
     /per_realisation/  m_max, m_av: (K, G) the curve of every realisation (for bootstraps)
-    /critical       attrs d_c, d_c_err, d_second, d_second_err, peak_m_av, n_boot;
+    /critical       attrs d_c, d_c_err, d_second, d_second_err, peak_m_av, n_boot, d_c_on_edge,
+                    d_second_on_edge, boot_on_edge, boot_p16, boot_p50, boot_p84 (see
+                    ``CriticalDamage``; files written before these were added lack them);
                     dataset boot_d_c (the bootstrap values of d_c)
     /distributions/<k>/  attrs damage, fit range, log-normal mu, sigma (+ errors), power-law tau
                     (+ error), log-likelihoods, AIC of both, preferred; datasets edges, centres,
@@ -92,8 +95,8 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
     run = load_runs(path)
     curves = ensemble_curves(run.histories, step=step)
     critical = critical_damage(run.histories, step=step, n_boot=n_boot, seed=seed)
-    if pm_damages is None:
-        pm_damages = [f * critical.d_c for f in (0.5, 1.0, 1.5)]
+    if pm_damages is None:  # none without a d_c (its warning says why)
+        pm_damages = [f * critical.d_c for f in (0.5, 1.0, 1.5)] if np.isfinite(critical.d_c) else []
     top = curves.damage[-1]
     distributions, skipped = [], []
     for d in pm_damages:
@@ -141,6 +144,7 @@ def write_stats(analysis: Analysis, path) -> Path:
         for key in ("radius", "adhesion", "delta"):
             f.attrs[key] = run.params.get(key, np.nan)
         f.attrs["samples"] = len(run.histories)
+        f.attrs["excluded_json"] = json.dumps(list(run.excluded))  # diverged realisations left out
         f.attrs["step"] = analysis.step
         f.attrs["shrinkwarp_version"] = __version__
         g = f.create_group("curves")
@@ -153,8 +157,11 @@ def write_stats(analysis: Analysis, path) -> Path:
             per.create_dataset(name, data=analysis.curves.per_realisation[name], compression="gzip")
         c = f.create_group("critical")
         crit = analysis.critical
-        for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot"):
+        for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot", "d_c_on_edge",
+                    "d_second_on_edge", "boot_on_edge"):
             c.attrs[key] = getattr(crit, key)
+        for q, value in zip((16, 50, 84), crit.boot_percentiles):
+            c.attrs[f"boot_p{q}"] = value
         c["boot_d_c"] = crit.boot_d_c
         dists = f.create_group("distributions")
         for k, entry in enumerate(analysis.distributions):
