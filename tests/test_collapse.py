@@ -69,3 +69,32 @@ def test_a_size_without_d_c_stays_out_of_the_window_and_the_shift_fits(stats_fil
     assert 0.55 < result["fits"]["joint"].d_c < 0.75
     with pytest.raises(ValueError, match="no size has a d_c"):
         collapse_analysis(dataclasses.replace(data, d_c=np.full(3, np.nan)), n_boot=0, grid=5)
+
+
+def test_derived_errors_of_nu_beta_gamma():
+    """nu from the ends of the 1/nu interval (inf where it reaches 0), beta and gamma in
+    quadrature; an infinite error stays infinite, beta/nu = 0 gives finite errors, not NaN."""
+    import numpy as np
+
+    from shrinkwarp.analysis.collapse import _derived_errors
+    from shrinkwarp.analysis.scaling import CollapseFit
+
+    def fit(inv_errors, b=0.1, b_errors=(0.01, 0.02)):
+        return CollapseFit(d_c=0.6, inv_nu=0.75, exponent=b, quality=0.1, kind="order",
+                           errors={"d_c": (0.001, 0.001), "inv_nu": inv_errors, "beta_nu": b_errors})
+
+    nu, (lo, hi) = _derived_errors(fit((0.05, 0.1)))["nu"]
+    assert nu == pytest.approx(4 / 3) and lo == pytest.approx(4 / 3 - 1 / 0.85) and hi == pytest.approx(1 / 0.7 - 4 / 3)
+    beta, (blo, bhi) = _derived_errors(fit((0.05, 0.1)))["beta"]
+    assert beta == pytest.approx(0.1 * 4 / 3)
+    assert blo == pytest.approx(np.hypot(4 / 3 * 0.01, 0.1 * lo)) and bhi == pytest.approx(np.hypot(4 / 3 * 0.02, 0.1 * hi))
+    # the 1/nu interval reaching 0 (its minus error inf, or larger than 1/nu): nu and beta unbounded above
+    for minus in (np.inf, 0.8):
+        d = _derived_errors(fit((minus, 0.1)))
+        assert d["nu"][1][1] == np.inf and d["beta"][1][1] == np.inf
+        assert d["nu"][1][0] == pytest.approx(4 / 3 - 1 / 0.85)
+    # beta/nu = 0 at the lower edge of its box: beta = 0 with finite errors from beta/nu alone
+    beta, (blo, bhi) = _derived_errors(fit((0.05, 0.1), b=0.0, b_errors=(0.0, 0.03)))["beta"]
+    assert beta == 0 and blo == 0 and bhi == pytest.approx(4 / 3 * 0.03)
+    beta, (blo, bhi) = _derived_errors(fit((np.inf, 0.1), b=0.0, b_errors=(0.0, 0.03)))["beta"]
+    assert bhi == pytest.approx(4 / 3 * 0.03)  # 0 * inf: no contribution

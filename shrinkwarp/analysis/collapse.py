@@ -65,20 +65,32 @@ def _curves(data: ScalingData, ys, window):
 
 
 def _derived_errors(fit) -> dict:
-    """nu, beta, gamma with errors from the 1%-rule bounds of 1/nu and the exponents (quadrature)."""
+    """nu, beta, gamma with (minus, plus) errors from the 1%-rule bounds of 1/nu and the exponents.
+
+    nu = 1/(1/nu) takes the ends of the 1/nu interval: its plus error is inf where the interval
+    reaches 1/nu <= 0 (or its minus error of 1/nu is inf). beta = (beta/nu) nu and gamma =
+    (gamma/nu) nu add the two contributions in quadrature, absolute rather than relative (beta/nu
+    may be 0); an infinite contribution makes the error inf.
+    """
     e = fit.errors
     out = {}
-    inv = fit.inv_nu
+    inv, nu = fit.inv_nu, fit.nu
     m, p = e.get("inv_nu", (np.nan, np.nan))
-    out["nu"] = (fit.nu, (1 / inv - 1 / (inv + p), 1 / (inv - m) - 1 / inv))
+    nu_minus = nu - 1 / (inv + p)
+    nu_plus = np.nan if np.isnan(m) else (1 / (inv - m) - nu if inv - m > 0 else np.inf)
+    out["nu"] = (nu, (float(nu_minus), float(nu_plus)))
+
+    def times(a, b):  # a b, with 0 * inf = 0 (no contribution from a zero factor)
+        return 0.0 if a == 0 else a * b
+
     for name, exp_name in (("beta", "beta_nu"), ("gamma", "gamma_nu")):
         value = getattr(fit, name)
         if value is None:
             continue
+        x = fit.params[exp_name]
         em, ep = e.get(exp_name, (np.nan, np.nan))
-        rel_nu = np.array(out["nu"][1]) / fit.nu
-        rel_exp = np.array([em, ep]) / fit.params[exp_name]
-        out[name] = (value, tuple(abs(value) * np.hypot(rel_exp, rel_nu)))
+        out[name] = (value, (float(np.hypot(times(nu, em), times(abs(x), nu_minus))),
+                             float(np.hypot(times(nu, ep), times(abs(x), nu_plus)))))
     return out
 
 
