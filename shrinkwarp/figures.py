@@ -912,7 +912,9 @@ def fig9_critical_shift(result, fig):
         ax.plot(rr, fixed["A"] * rr ** (-fixed["inv_nu"]), "k-", lw=1,
                 label=rf"$A R^{{-1/\nu}}$, $1/\nu$ = {fixed['inv_nu']:.3f} ± {fixed.get('inv_nu_err', math.nan):.2g}")
     free = p["shift_free"]
-    if isinstance(free, dict) and np.isfinite(free.get("inv_nu", math.nan)) and 0 <= free.get("d_c_inf", -1) <= 1:
+    # a degenerate free fit (1/nu at a bound: no resolvable shift) is not drawn
+    if (isinstance(free, dict) and not free.get("degenerate", False) and np.isfinite(free.get("inv_nu", math.nan))
+            and 0 <= free.get("d_c_inf", -1) <= 1):
         dfree = dc - free["d_c_inf"]
         good = dfree > 0
         ax.plot(sizes[good], dfree[good], "s", mfc="none", color="C1",

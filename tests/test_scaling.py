@@ -306,8 +306,21 @@ def test_fit_dc_shift_recovers_exact_parameters():
     fit = fit_dc_shift(sizes, d_c, d_c_err=np.full(4, 1e-3))
     assert fit.inv_nu == pytest.approx(inv_nu, rel=1e-6) and 0 < fit.inv_nu_err < 1
     assert fit.nu == pytest.approx(1 / inv_nu, rel=1e-6)
+    assert not fit.degenerate and fit.dof == 1 and fit.chi2 == pytest.approx(0.0, abs=1e-8)
     with pytest.raises(ValueError, match="at least 3 sizes"):
         fit_dc_shift(sizes[:2], d_c[:2])
+
+
+def test_fit_dc_shift_flags_a_fit_without_a_shift():
+    """d_c(R) of bond percolation on this lattice (R = 30 ... 240, K = 100): no shift beyond the
+    errors, so the free fit runs to a bound of 1/nu (unbounded, it went to 1/nu = 16.5 with
+    d_c_inf = 0.6585 +- 0.0007, a weighted mean posing as an extrapolation): flagged, no errors."""
+    sizes = np.array([30.0, 60.0, 90.0, 120.0, 240.0])
+    d_c = np.array([0.6620, 0.6541, 0.6602, 0.6572, 0.6586])
+    err = np.array([0.0063, 0.0036, 0.0016, 0.0017, 0.0008])
+    fit = fit_dc_shift(sizes, d_c, d_c_err=err)
+    assert fit.degenerate and fit.inv_nu == pytest.approx(5.0) and np.isnan(fit.d_c_inf_err)
+    assert fit.dof == 2 and np.isfinite(fit.chi2)
 
 
 def test_bootstrap_intervals_contain_the_truth():

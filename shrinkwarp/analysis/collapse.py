@@ -217,7 +217,11 @@ def format_table(result: dict, *, reference: dict | None = None) -> str:
         lines.append("d_c(R) = d_c(inf) + A R^(-1/nu), all free: needs at least three radii")
     else:
         lines.append(f"d_c(R) = d_c(inf) + A R^(-1/nu), all free: d_c(inf) = {s.d_c_inf:.4f} +- {s.d_c_inf_err:.4f}, "
-                     f"A = {s.A:.4g} +- {s.A_err:.3g}, 1/nu = {s.inv_nu:.4f} +- {s.inv_nu_err:.4f}")
+                     f"A = {s.A:.4g} +- {s.A_err:.3g}, 1/nu = {s.inv_nu:.4f} +- {s.inv_nu_err:.4f}, "
+                     f"chi2 = {s.chi2:.3g} for {s.dof} degrees of freedom")
+        if s.degenerate:
+            lines.append("  warning: degenerate: 1/nu at a bound of its range (or the fit failed): d_c(R) shows no "
+                         "shift this fit can resolve, and d_c(inf) is a weighted mean of some sizes, not a limit")
     return "\n".join(lines)
 
 
@@ -236,7 +240,8 @@ def result_to_json(result: dict) -> str:
         "bootstrap": {k: {p: {"low": b.low, "median": b.median, "high": b.high, "std": b.std}
                           for p, b in v.items()} for k, v in result["bootstrap"].items()},
         "dc_shift": None if result["dc_shift"] is None else
-        {k: float(v) for k, v in vars(result["dc_shift"]).items() if np.isscalar(v)},
+        {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v))
+         for k, v in vars(result["dc_shift"]).items() if np.isscalar(v)},
         "dc_shift_fixed_limit": dict(zip(("A", "A_err", "inv_nu", "inv_nu_err"), result["dc_shift_fixed"])),
         "percolation_2d": PERCOLATION_2D,
     }
@@ -289,7 +294,7 @@ def plot_collapse(data: ScalingData, result: dict, png):
     ax.set_yscale("symlog", linthresh=1e-3)
     ax.set_xlabel("R")
     ax.set_ylabel("d_c(R) - d_c(inf)")
-    ax.set_title(f"d_c(inf) = {s.d_c_inf:.4f}", fontsize=9)
+    ax.set_title(f"d_c(inf) = {s.d_c_inf:.4f}" + (" (degenerate fit)" if s.degenerate else ""), fontsize=9)
     ax.legend(fontsize=8)
     axes[1, 2].set_axis_off()
     fig.tight_layout()

@@ -830,9 +830,14 @@ class DcShiftFit:
     Attributes:
         d_c_inf, A, inv_nu: the parameters.
         d_c_inf_err, A_err, inv_nu_err: their standard errors from the covariance (nan when it
-            cannot be estimated, e.g. with exactly three sizes).
+            cannot be estimated: three sizes without ``d_c_err``, whose fit is exact, or a
+            degenerate fit).
         covariance: (3, 3) covariance of (d_c_inf, A, inv_nu).
         residuals: data minus fit, per size.
+        chi2: the weighted sum of squared residuals (unweighted without ``d_c_err``); dof: sizes - 3.
+        degenerate: the fit says nothing about d_c_inf: 1/nu at a bound of its range
+            (``INV_NU_RANGE``: A R^(-1/nu) is then a constant or a step, and d_c_inf a weighted
+            mean of some sizes), or the fit failed; its errors are nan.
     """
 
     d_c_inf: float
@@ -843,18 +848,25 @@ class DcShiftFit:
     inv_nu_err: float
     covariance: np.ndarray
     residuals: np.ndarray
+    chi2: float = float("nan")
+    dof: int = 0
+    degenerate: bool = False
 
     @property
     def nu(self) -> float:
         return 1.0 / self.inv_nu
 
 
+INV_NU_RANGE = (0.05, 5.0)  # 1/nu of a d_c(R) fit: 2D percolation has 0.75, the paper 0.75 +- 0.05
+
+
 def fit_dc_shift(sizes, d_c_of_R, *, d_c_err=None) -> DcShiftFit:
     """Fit ``d_c(R) = d_c_inf + A R^(-1/nu)`` to the critical points of finite systems.
 
-    The model is linear in ``(d_c_inf, A)`` for fixed ``1/nu``, so a scan of ``1/nu`` with linear
-    least squares gives a starting point from which ``scipy.optimize.curve_fit`` cannot wander off
-    to a poor local minimum.
+    The model is linear in ``(d_c_inf, A)`` for fixed ``1/nu``, so a scan of ``1/nu`` over
+    ``INV_NU_RANGE`` with linear least squares gives a starting point from which
+    ``scipy.optimize.curve_fit``, bounded to the same range, cannot wander off to a poor local
+    minimum. A best 1/nu at a bound, or a fit that fails, is flagged ``degenerate``.
 
     Args:
         sizes: (n,) system sizes, n >= 3.
@@ -882,19 +894,31 @@ def fit_dc_shift(sizes, d_c_of_R, *, d_c_err=None) -> DcShiftFit:
     def model(r, d_inf, A, inv_nu):
         return d_inf + A * r ** (-inv_nu)
 
+    lo, hi = INV_NU_RANGE
     best = None
-    for inv_nu in np.geomspace(0.05, 5.0, 400):
+    for inv_nu in np.geomspace(lo, hi, 400):
         design = np.column_stack([np.ones_like(R), R ** (-inv_nu)])
         coef, *_ = np.linalg.lstsq(design * w[:, None], dc * w, rcond=None)
         chi2 = float(np.sum(((design @ coef - dc) * w) ** 2))
         if best is None or chi2 < best[0]:
             best = (chi2, coef[0], coef[1], inv_nu)
-    with warnings.catch_warnings():
-        # With exactly three sizes the fit is exact and the covariance undefined: reported as nan.
-        warnings.simplefilter("ignore", OptimizeWarning)
-        popt, pcov = curve_fit(model, R, dc, p0=best[1:], sigma=sigma, absolute_sigma=sigma is not None, maxfev=20000)
+    p0 = np.array(best[1:])
+    p0[2] = np.clip(p0[2], lo * (1 + 1e-9), hi * (1 - 1e-9))  # curve_fit wants a start inside the bounds
+    failed = False
+    try:
+        with warnings.catch_warnings():
+            # with three sizes and no sigma the fit is exact and the covariance undefined: nan errors
+            warnings.simplefilter("ignore", OptimizeWarning)
+            popt, pcov = curve_fit(model, R, dc, p0=p0, sigma=sigma, absolute_sigma=sigma is not None,
+                                   bounds=([-np.inf, -np.inf, lo], [np.inf, np.inf, hi]), maxfev=20000)
+    except (RuntimeError, ValueError):
+        popt, pcov, failed = np.array(best[1:]), np.full((3, 3), np.nan), True
     pcov = np.asarray(pcov, dtype=float)
+    degenerate = failed or not (lo * 1.001 < popt[2] < hi / 1.001)
+    if degenerate:
+        pcov = np.full((3, 3), np.nan)
     errs = np.sqrt(np.where(np.isfinite(np.diag(pcov)) & (np.diag(pcov) >= 0), np.diag(pcov), np.nan))
+    residuals = dc - model(R, *popt)
     return DcShiftFit(
         d_c_inf=float(popt[0]),
         A=float(popt[1]),
@@ -903,5 +927,8 @@ def fit_dc_shift(sizes, d_c_of_R, *, d_c_err=None) -> DcShiftFit:
         A_err=float(errs[1]),
         inv_nu_err=float(errs[2]),
         covariance=pcov,
-        residuals=dc - model(R, *popt),
+        residuals=residuals,
+        chi2=float(np.sum((residuals * w) ** 2)),
+        dof=len(R) - 3,
+        degenerate=bool(degenerate),
     )
