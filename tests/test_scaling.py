@@ -175,6 +175,31 @@ def test_noise_widens_one_percent_errors_joint():
     assert_wider(fits[0.02], fits[0.06])
 
 
+def test_joint_one_percent_errors_are_one_percent_of_each_family():
+    """beta/nu moved by its error raises the order parameter's P_b by 1%, gamma/nu the
+    susceptibility's; d_c and 1/nu raise the mean of the two relative rises by 1% (the rule on
+    the mean P_b held the exponents to the rise of the mean, i.e. more than 1% of the smaller)."""
+    d_c, inv_nu, beta_nu, gamma_nu, half_o, half_s = JOINT_SETS[0]
+    z = np.random.default_rng(3).standard_normal((2 * len(SIZES), 200))
+    order = family("order", d_c, inv_nu, beta_nu, half_o, noise=0.04, z=z[: len(SIZES)])
+    sus = family("susceptibility", d_c, inv_nu, gamma_nu, half_s, noise=0.04, z=z[len(SIZES) :])
+    fit = fit_joint_family(order, sus, d_c, inv_nu, beta_nu, gamma_nu)
+    p_o, p_s = fit.components["order"], fit.components["susceptibility"]
+
+    def parts(dc=fit.d_c, nu=fit.inv_nu, b=fit.exponent, g=fit.exponent2):
+        return (quality(order, dc, nu, b, kind="order"), quality(sus, dc, nu, g, kind="susceptibility"))
+
+    assert parts() == pytest.approx((p_o, p_s), rel=1e-12)
+    for k, sign in ((0, -1), (1, +1)):
+        b = fit.exponent + sign * fit.errors["beta_nu"][k]
+        g = fit.exponent2 + sign * fit.errors["gamma_nu"][k]
+        assert parts(b=b)[0] == pytest.approx(1.01 * p_o, rel=2e-4)
+        assert parts(g=g)[1] == pytest.approx(1.01 * p_s, rel=2e-4)
+        for name in ("d_c", "inv_nu"):
+            moved = parts(**{"dc" if name == "d_c" else "nu": fit.params[name] + sign * fit.errors[name][k]})
+            assert 0.5 * (moved[0] / p_o + moved[1] / p_s) == pytest.approx(1.01, rel=2e-4)
+
+
 # --------------------------------------------------------------------------------------------------
 # The measure itself
 # --------------------------------------------------------------------------------------------------

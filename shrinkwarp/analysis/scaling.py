@@ -559,6 +559,26 @@ def _errors(objective, names, boxes, best_p, rise):
     return {n: errs.get(n, (math.nan, math.nan)) for n in names}
 
 
+def _joint_errors(parts, names, boxes, best_p, rise, at_best):
+    """1%-rule errors of a joint fit, each family's P_b by its own minimum (see :func:`fit_joint`)."""
+    p_o, p_s = at_best
+    if not (np.isfinite(p_o) and np.isfinite(p_s) and p_o > 0 and p_s > 0):
+        # no relative rise to speak of: the rule on the mean of the two
+        return _errors(lambda p: 0.5 * sum(parts(p)), names, boxes, best_p, rise)
+
+    def only(free):  # the boxes with every other parameter held at its best value
+        return [box if n in free else (v, v) for n, box, v in zip(names, boxes, best_p)]
+
+    def relative(p):
+        po, ps = parts(p)
+        return 0.5 * (po / p_o + ps / p_s)
+
+    shared = _errors(relative, names, only({"d_c", "inv_nu"}), best_p, rise)
+    beta = _errors(lambda p: parts(p)[0], names, only({"beta_nu"}), best_p, rise)
+    gamma = _errors(lambda p: parts(p)[1], names, only({"gamma_nu"}), best_p, rise)
+    return {"d_c": shared["d_c"], "inv_nu": shared["inv_nu"], "beta_nu": beta["beta_nu"], "gamma_nu": gamma["gamma_nu"]}
+
+
 def _warn_edges(on_edge, names):
     if on_edge:
         edge = ", ".join(names[i] for i in on_edge)
@@ -659,10 +679,17 @@ def fit_joint(
     """Joint collapse of the order parameter and the susceptibility with a shared d_c and 1/nu.
 
     The measure is the mean of the two families' ``P_b`` (each is dimensionless, so they can be
-    averaged; the mean rather than the sum keeps it on the scale of a single ``P_b``, and the 1%
-    rule is the same for both). For fixed ``(d_c, 1/nu)`` the two terms depend on different
-    exponents, so the grid search minimises each over its own exponent axis: the grid costs
-    ``n_dc n_nu (n_beta + n_gamma)`` evaluations, not a four-dimensional product.
+    averaged; the mean rather than the sum keeps it on the scale of a single ``P_b``). For fixed
+    ``(d_c, 1/nu)`` the two terms depend on different exponents, so the grid search minimises each
+    over its own exponent axis: the grid costs ``n_dc n_nu (n_beta + n_gamma)`` evaluations, not a
+    four-dimensional product.
+
+    The 1% rule is applied to each family's own ``P_b``: beta/nu is moved until the order
+    parameter's ``P_b`` rises by ``rise``, gamma/nu until the susceptibility's does, and the shared
+    d_c and 1/nu until the mean of the two relative rises reaches ``rise``. (The rule on the mean
+    ``P_b`` itself would hold each exponent to a rise of its own family's ``P_b`` by ``rise``
+    times the ratio of the sum to that family's ``P_b``: 4% and 1.3% on percolation data, where
+    the order parameter's ``P_b`` is a quarter of the sum.)
 
     Args:
         order_curves: ``<M_max>/M0`` curves (``y = R^-beta_nu Phi``).
@@ -704,8 +731,8 @@ def fit_joint(
     starts = [np.array([axes[0][i], axes[1][j], *best_exp[i, j]]) for i, j in _best_starts(values, n_starts)]
     best_p, best_f, on_edge = _refine(objective, boxes, grid, starts)
     _warn_edges(on_edge, names)
-    errs = _errors(objective, names, boxes, best_p, rise) if errors else {}
     p_order, p_sus = parts(best_p)
+    errs = _joint_errors(parts, names, boxes, best_p, rise, (p_order, p_sus)) if errors else {}
     return CollapseFit(
         d_c=float(best_p[0]),
         inv_nu=float(best_p[1]),
