@@ -86,7 +86,7 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
     """Fragment histories -> ensemble curves, d_c with bootstrap error, p(m) with fits.
 
     ``pm_damages`` defaults to 0.5 d_c, d_c and 1.5 d_c (those reached by every realisation).
-    The power-law fit covers [2 cell masses, <M_max^2nd>(d)] (the paper notes the cutoff of the
+    The power-law fit covers [2.5 cell masses, <M_max^2nd>(d)] (the paper notes the cutoff of the
     power-law regime sits near <M_max^2nd>; the range also keeps the largest fragments out);
     the log-normal is fitted on the same range so that the two can be compared by AIC.
     Realisations that diverged are left out (``run.excluded``). ``path`` may also be a list of
@@ -105,7 +105,11 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
             continue
         masses = pooled_masses(run, d)
         second = float(np.interp(d, curves.damage, curves.m_second)) * np.mean([h.num_cells for h in run.histories])
-        m_min = 2.0
+        # Fragment masses lump at whole numbers of cells (a cell's mass varies by 25 % at delta =
+        # 1): a cut half-way between lumps, not through the lump of 2-cell fragments. On masses
+        # drawn as sums of this lattice's cell areas with a power law of tau = 2 in the number of
+        # cells, m_min = 2 fits tau = 2.040 +- 0.015 and m_min = 2.5 fits 2.000 +- 0.017.
+        m_min = 2.5
         if second <= 4 * m_min:
             # the power-law range ends at <M_max^2nd>; below a few cell masses there is no range,
             # and an open range would take in the largest fragments of the realisations
