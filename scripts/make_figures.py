@@ -611,8 +611,12 @@ def comparison_table(ctx) -> str:
         below = [h for h in stats.get("distributions", []) if float(h["damage"]) < d_c and "power_law_tau" in h]
         if below:
             h = max(below, key=lambda h: float(h["damage"]))
-            tau = (f"{_pm(float(h['power_law_tau']), float(h.get('power_law_tau_err', math.nan)))} "
-                   f"at d = {float(h['damage']):.3f}, R = {radius:g}")
+            # the error over resampled realisations where the file has it (the likelihood's own
+            # error takes the fragments as independent)
+            boot = "bootstrap_power_law_tau_err" in h
+            err = float(h["bootstrap_power_law_tau_err"] if boot else h.get("power_law_tau_err", math.nan))
+            tau = (f"{_pm(float(h['power_law_tau']), err)} at d = {float(h['damage']):.3f}, R = {radius:g}"
+                   + ("" if boot else " (error of independent fragments)"))
         else:
             tau = f"no power-law fit below d_c at R = {radius:g}"
     lines.append(f"| tau (p(m) below d_c) | {ref_a if ref_a is None else f'{ref_a:g}'} | {tau} | ~{PAPER['tau']:g} |")

@@ -410,3 +410,24 @@ def test_results_are_frozen(lognormal_masses):
             r.n_total = 0
     with pytest.raises(ValueError):
         h.density[0] = 1.0  # arrays are read-only
+
+
+def test_realisation_bootstrap_of_the_fits_sees_correlated_fragments():
+    """mass_distribution with one array per realisation: the spread of tau over resampled
+    realisations. Realisations that share tau: about the likelihood's error of independent
+    masses. Realisations whose fragments share a tau of their own (as one avalanche's do): the
+    likelihood's error is too small, the bootstrap's is not."""
+    from shrinkwarp.analysis.stats import mass_distribution
+
+    rng = np.random.default_rng(4)
+    same = [power_law_sample(rng, 2.0, 400, m_min=2.5, m_max=300.0) for _ in range(40)]
+    own = [power_law_sample(rng, 2.0 + 0.15 * rng.normal(), 400, m_min=2.5, m_max=300.0) for _ in range(40)]
+    for groups, low, high in ((same, 0.6, 1.5), (own, 2.0, 10.0)):
+        result = mass_distribution(groups, m_min=2.5, m_max=300.0, n_boot=100)
+        fisher = result["comparison"].power_law.tau_err
+        boot = result["bootstrap"]
+        assert boot["n_boot"] == 100 and boot["failed"] == 0
+        assert low < boot["power_law_tau_err"] / fisher < high
+        assert np.isfinite(boot["lognormal_mu_err"]) and np.isfinite(boot["lognormal_sigma_err"])
+    # one pooled array: no realisations to resample
+    assert "bootstrap" not in mass_distribution(np.concatenate(same), m_min=2.5, m_max=300.0, n_boot=100)

@@ -15,7 +15,9 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                     ``CriticalDamage``; files written before these were added lack them);
                     dataset boot_d_c (the bootstrap values of d_c)
     /distributions/<k>/  attrs damage, fit range, log-normal mu, sigma (+ errors), power-law tau
-                    (+ error), log-likelihoods, AIC of both, preferred; datasets edges, centres,
+                    (+ error), log-likelihoods, AIC of both, preferred; bootstrap_power_law_tau_err,
+                    bootstrap_lognormal_mu_err, bootstrap_lognormal_sigma_err (over resampled
+                    realisations), bootstrap_n_boot, bootstrap_failed; datasets edges, centres,
                     density, density_err, counts
 """
 
@@ -40,8 +42,9 @@ STATS_FORMAT = "shrinkwarp.stats"
 STATS_VERSION = 1
 
 
-def pooled_masses(run: RunData, damage: float) -> np.ndarray:
-    """Masses of all fragments of all realisations at one damage value, in mean cell masses."""
+def pooled_masses(run: RunData, damage: float, *, per_realisation: bool = False):
+    """Masses of all fragments of all realisations at one damage value, in mean cell masses
+    (``per_realisation``: a list of one array per realisation instead of one array)."""
     out = []
     for real, hist in zip(run.realisations, run.histories):
         n = int(np.floor(damage * hist.num_beams + 1e-9))
@@ -51,22 +54,52 @@ def pooled_masses(run: RunData, damage: float) -> np.ndarray:
         intact[real["break_order"][:n]] = False
         labels = fragment_labels(hist.num_cells, real["beam_cells"], intact)
         out.append(fragment_masses(labels, real["cell_area"]) / hist.mean_cell_mass)
-    return np.concatenate(out)
+    return out if per_realisation else np.concatenate(out)
 
 
-def mass_distribution(masses: np.ndarray, *, m_min: float, m_max: float | None, bins_per_decade: int = 5,
-                      fit: bool = True) -> dict:
-    """Log-binned p(m) and the two fits of MODEL.md section 6 on the range [m_min, m_max]."""
+def mass_distribution(masses, *, m_min: float, m_max: float | None, bins_per_decade: int = 5,
+                      fit: bool = True, n_boot: int = 0, seed: int = 0) -> dict:
+    """Log-binned p(m) and the two fits of MODEL.md section 6 on the range [m_min, m_max].
+
+    ``masses``: one array, or a list of one array per realisation. With a list and ``n_boot``
+    >= 2, ``result["bootstrap"]`` holds the spreads of tau, mu and sigma over ``n_boot`` refits
+    to the fragments of resampled realisations: the fragments of one realisation are not
+    independent (one avalanche makes many), which the fits' own errors (from the likelihood of
+    independent masses) assume they are. The spread is half the 16-84 percentile range (the
+    standard deviation for a normal distribution), robust to the runaway refits of a log-normal
+    that fits a power law (sigma and -mu without bound).
+    """
     from . import distributions as dist
 
-    hist = dist.log_histogram(masses, bins_per_decade=bins_per_decade)
+    groups = masses if isinstance(masses, list) else None
+    pooled = np.concatenate(groups) if groups is not None else masses
+    hist = dist.log_histogram(pooled, bins_per_decade=bins_per_decade)
     result = {"histogram": hist, "m_min": m_min, "m_max": np.nan if m_max is None else m_max}
     if not fit:
         return result
     try:
-        result["comparison"] = dist.compare_fits(masses, m_min=m_min, m_max=m_max)
+        result["comparison"] = dist.compare_fits(pooled, m_min=m_min, m_max=m_max)
     except ValueError as exc:  # too few fragments in range: keep the histogram, say why
         result["fit_error"] = str(exc)
+        return result
+    if groups is not None and n_boot >= 2 and len(groups) >= 2:
+        rng = np.random.default_rng(seed)
+        values = {"power_law_tau": [], "lognormal_mu": [], "lognormal_sigma": []}
+        failed = 0
+        for _ in range(n_boot):
+            m = np.concatenate([groups[k] for k in rng.integers(0, len(groups), len(groups))])
+            try:
+                power, normal = dist.fit_power_law(m, m_min=m_min, m_max=m_max), dist.fit_lognormal(m, m_min=m_min, m_max=m_max)
+            except ValueError:  # too few fragments in range in this resample
+                failed += 1
+                continue
+            values["power_law_tau"].append(power.tau)
+            values["lognormal_mu"].append(normal.mu)
+            values["lognormal_sigma"].append(normal.sigma)
+        ok = n_boot - failed
+        result["bootstrap"] = {"n_boot": n_boot, "failed": failed,
+                               **{f"{k}_err": float(np.subtract(*np.percentile(v, [84, 16])) / 2) if ok >= 2
+                                  else float("nan") for k, v in values.items()}}
     return result
 
 
@@ -103,7 +136,7 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
         if not 0 <= d <= top:
             skipped.append(float(d))
             continue
-        masses = pooled_masses(run, d)
+        masses = pooled_masses(run, d, per_realisation=True)
         second = float(np.interp(d, curves.damage, curves.m_second)) * np.mean([h.num_cells for h in run.histories])
         # Fragment masses lump at whole numbers of cells (a cell's mass varies by 25 % at delta =
         # 1): a cut half-way between lumps, not through the lump of 2-cell fragments. On masses
@@ -116,7 +149,7 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
             entry = mass_distribution(masses, m_min=m_min, m_max=second, fit=False)
             entry["fit_error"] = f"<M_max^2nd> = {second:.3g} cell masses leaves no fit range above {m_min:g}"
         else:
-            entry = mass_distribution(masses, m_min=m_min, m_max=second)
+            entry = mass_distribution(masses, m_min=m_min, m_max=second, n_boot=n_boot, seed=seed)
         entry["damage"] = float(d)
         distributions.append(entry)
     return Analysis(
@@ -181,6 +214,8 @@ def write_stats(analysis: Analysis, path) -> Path:
                 _flatten("", entry["comparison"], attrs)
                 for key, value in attrs.items():
                     h.attrs[key] = value
+                for key, value in entry.get("bootstrap", {}).items():
+                    h.attrs[f"bootstrap_{key}"] = value
             else:
                 h.attrs["fit_error"] = entry["fit_error"]
     return path
