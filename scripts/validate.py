@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import fnmatch
 import json
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -184,6 +183,7 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
     from shrinkwarp.run import run_ensemble
 
     params = case_params(case, args)
+    work.mkdir(parents=True, exist_ok=True)
     raw = work / f"{case.name}.h5"
     if case.overrides.get("quasistatic"):
         return _run_quasistatic_case(case, params, args, out, raw)
@@ -379,8 +379,8 @@ def main(argv=None) -> int:
         text = report(args.out)
         (args.out / "report.md").write_text(text)
         print(text)
-    if not any(args.work.iterdir()):
-        shutil.rmtree(args.work)
+    # WORK stays, even empty: other processes started in the same directory share it (the
+    # default is relative), and removing it under one of them cost it its case at the final write
     if failed:
         print(f"{len(failed)} case(s) failed: {', '.join(failed)}", file=sys.stderr)
         return 1

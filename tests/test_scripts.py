@@ -119,7 +119,8 @@ def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(argv[:-1] + ["*nothing*"])
     assert info.value.code == 2 and "matches --cases" in capsys.readouterr().err
-    assert not (tmp_path / "work").exists() or not any((tmp_path / "work").iterdir())
+    # WORK stays, empty: another process started in the same directory may be writing there
+    assert (tmp_path / "work").is_dir() and not any((tmp_path / "work").iterdir())
 
 
 def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):
