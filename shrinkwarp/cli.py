@@ -313,7 +313,7 @@ def _cmd_analyze(args) -> int:
         pm = [_number(t, "pm_damages", float, "comma-separated numbers in (0, 1]", lambda v: 0 < v <= 1)
               for t in args.pm_damages.split(",") if t.strip()]
     output = args.output or args.run_file.with_name(args.run_file.stem + "_stats.h5")
-    _check_output(output)
+    _check_output(output, derived=True)
     analysis = analyze_run(args.run_file, step=step, n_boot=n_boot, pm_damages=pm)
     write_stats(analysis, output)
     crit = analysis.critical
@@ -345,7 +345,7 @@ def _cmd_collapse(args) -> int:
 
     half = _number(args.half_window, "half_window", float, "a number in (0, 0.5)", lambda v: 0 < v < 0.5)
     n_boot = _number(args.bootstrap, "bootstrap", int, "0 or an integer >= 2", lambda v: v == 0 or v >= 2)
-    _check_output(args.output)
+    _check_output(args.output, derived=True)
     try:
         data = load_scaling_data(args.stats_files)
     except ValueError as exc:
@@ -383,9 +383,9 @@ def _cmd_crack_field(args) -> int:
         x_max=None if args.x_max is None else real(args.x_max, "--x-max", "x_max"),
         bin_width=real(args.bin_width, "--bin-width", "bin_width"),
     )
-    _check_output(args.output)
+    _check_output(args.output, derived=True)
     if args.plot is not None:
-        _check_output(args.plot)
+        _check_output(args.plot, derived=True)
     flags = {"half_length": "--half-length", "x_max": "--x-max", "bin_width": "--bin-width", "delta": "--disorder",
              "adhesions": "--adhesions", "strain": "--strain"}
     try:
@@ -540,9 +540,23 @@ def _throughputs(texts, radius_of):
     return rate, {k: c / t for k, (c, t) in sums.items()}, measured
 
 
-def _check_output(path: Path):
+def _check_output(path: Path, *, derived: bool = False):
+    """An output path in an existing directory; ``derived`` (statistics, collapses, fields): not
+    an existing run file, whose raw results it would replace (``analyze RUN -o RUN``)."""
     if path.parent and not path.parent.exists():
         raise ParameterError("output", "a path in an existing directory", str(path))
+    if derived and path.is_file():
+        import h5py
+
+        from .io import FORMAT
+
+        try:
+            with h5py.File(path, "r") as f:
+                is_run = f.attrs.get("format") == FORMAT
+        except OSError:  # not HDF5 (or unreadable): not a run file
+            is_run = False
+        if is_run:
+            raise ParameterError("output", "not an existing run file (its raw results would be replaced)", str(path))
 
 
 def main(argv=None) -> int:

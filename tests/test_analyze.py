@@ -94,3 +94,18 @@ def test_analyze_of_an_ensemble_stopped_before_its_peak(tmp_path, capsys):
     assert np.isnan(crit["d_c"]) and np.isnan(crit["d_c_err"]) and crit["d_c_on_edge"]
     assert crit["boot_on_edge"] > 0.5 and not read_stats(out)["distributions"]
     assert (tmp_path / "short_stats_pattern.png").stat().st_size > 10_000
+
+
+def test_analyze_refuses_to_write_over_a_run_file(perc_file, tmp_path, capsys):
+    """`analyze RUN -o RUN` (or -o another run file) would replace raw results by statistics."""
+    run = tmp_path / "run.h5"
+    run.write_bytes(perc_file.read_bytes())
+    before = run.read_bytes()
+    for target in (run, perc_file):
+        assert cli.main(["analyze", str(run), "-o", str(target), "--bootstrap", "5", "--no-plot"]) == 2
+        assert "not an existing run file" in capsys.readouterr().err
+    assert run.read_bytes() == before
+    # an existing statistics file is replaced as before
+    out = tmp_path / "stats.h5"
+    for _ in range(2):
+        assert cli.main(["analyze", str(run), "-o", str(out), "--bootstrap", "5", "--no-plot"]) == 0
