@@ -163,7 +163,7 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
             if _matches(o["where"], at):
                 values.update({k.replace("-", "_"): v for k, v in o.get("set", {}).items()})
                 strain = o.get("strain_estimate", strain)
-        label = "_".join(f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}" for k, v in zip(keys, point))
+        label = "_".join(f"{k}{_label_value(v)}" for k, v in zip(keys, point))
         for j in range(math.ceil(samples / per_job)):
             first = j * per_job
             count = min(per_job, samples - first)
@@ -171,7 +171,23 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
             stem = f"{name}_{label}_s{first:05d}" if label else f"{name}_s{first:05d}"
             jobs.append(Job(name=stem, params=params, path=out / f"{stem}.h5", checkpoint_every=every,
                             strain_estimate=strain))
+    seen: dict[str, int] = {}
+    for job in jobs:  # two jobs in one file: the second would find the first's and skip
+        seen[job.name] = seen.get(job.name, 0) + 1
+    twice = sorted(n for n, c in seen.items() if c > 1)
+    if twice:
+        raise ParameterError("grid", "values that give every job its own name (a value listed twice?)",
+                             ", ".join(twice[:3]) + (" ..." if len(twice) > 3 else ""))
     return jobs
+
+
+def _label_value(v) -> str:
+    """A grid value in a job name: ``%g`` (short, as the names have always been) unless that
+    loses digits (seed 20240101 is 2.02401e+07 there), then exact (``repr``)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return str(v)
+    short = f"{v:g}"
+    return short if float(short) == v else repr(v)
 
 
 def select_jobs(jobs: list[Job], patterns: str, source: str) -> list[Job]:

@@ -52,6 +52,17 @@ def test_expand_jobs(campaign):
     assert all(j.path.parent == campaign.parent / "out" for j in jobs)
 
 
+def test_job_names_keep_every_digit_of_a_grid_value(tmp_path):
+    """%g kept 6 digits: seeds 20240101 and 20240102 were both seed2.02401e+07, one file, and
+    the second job skipped as done; short values keep their short names."""
+    path = tmp_path / "c.toml"
+    path.write_text("[campaign]\nname = 'c'\nsamples = 1\n[grid]\nseed = [20240101, 20240102]\nadhesion = [0.08, 1e-3, 5.0]\n")
+    names = [j.name for j in expand_jobs(load_campaign(path), root=tmp_path)]
+    assert len(set(names)) == 6
+    assert "c_adhesion0.08_seed20240101_s00000" in names and "c_adhesion0.001_seed20240102_s00000" in names
+    assert "c_adhesion5_seed20240101_s00000" in names
+
+
 @pytest.mark.parametrize("text, name", [
     ("[grid]\nradius = 5\n", "grid.radius"),
     ("[grid]\nfrobnicate = [1]\n", "grid"),
@@ -69,6 +80,7 @@ def test_expand_jobs(campaign):
     ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\nset = {radius = 6}\n", "override[0].set"),
     ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\nset = {frobnicate = 1}\n", "override[0].set"),
     ("[grid]\nradius = [5]\n[[override]]\nwhere = {radius = 5}\nstrain_estimate = 2\n", "override[0].strain_estimate"),
+    ("[grid]\nradius = [5, 5.0]\n", "grid"),  # one value twice: two jobs, one file
 ])
 def test_bad_campaigns(tmp_path, text, name):
     path = tmp_path / "bad.toml"
