@@ -25,6 +25,7 @@ file that looks finished; ``complete`` is set last as a second guard.
 from __future__ import annotations
 
 import datetime as _dt
+import glob
 import json
 import os
 from contextlib import contextmanager
@@ -86,9 +87,38 @@ def _attr_value(value):
     return value
 
 
+def _writer_tag() -> str:
+    import socket
+
+    return f"{socket.gethostname()}-{os.getpid()}"
+
+
+def temporary_path(path: Path) -> Path:
+    """``PATH.HOST-PID.tmp``: this process's temporary file for ``path``, so that two writers of
+    one output (overlapping sweeps, validation studies sharing a case) never write, or remove,
+    each other's; the temporary files of dead processes of this host are removed on the way."""
+    import socket
+
+    path = Path(path)
+    host = socket.gethostname()
+    for old in path.parent.glob(glob.escape(path.name) + ".*.tmp"):
+        tag = old.name[len(path.name) + 1 : -len(".tmp")]
+        who, _, pid = tag.rpartition("-")
+        if who != host or not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:  # its writer is gone: a crash's leftover
+            old.unlink(missing_ok=True)
+        except PermissionError:  # alive, another user's
+            pass
+    return path.with_name(f"{path.name}.{_writer_tag()}.tmp")
+
+
 @contextmanager
 def atomic_h5(path, fmt: str, version: int):
-    """An HDF5 file written under ``PATH.tmp`` and renamed to ``path`` only when complete.
+    """An HDF5 file written under a temporary name (``temporary_path``) and renamed to ``path``
+    only when complete.
 
     The file gets ``format``, ``format_version`` and ``created`` attributes and ``complete``,
     which is False until the block has finished. An error removes the temporary file; a killed
@@ -97,7 +127,7 @@ def atomic_h5(path, fmt: str, version: int):
     import h5py
 
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = temporary_path(path)
     try:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = fmt

@@ -352,7 +352,9 @@ def _write_record(path, jobs, records, started, finished, workers, mode) -> None
     data = {"mode": mode, "version": __version__, "jobs": [j.name for j in jobs],
             "pending": [j.name for j in jobs if j.name not in recorded], "records": records,
             "timing": sweep_timing(records, started, finished, workers)}
-    tmp = path.with_name(path.name + ".tmp")
+    from .io import temporary_path
+
+    tmp = temporary_path(path)
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     tmp.replace(path)
 

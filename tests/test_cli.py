@@ -192,7 +192,7 @@ def test_flags_override_config(tmp_path, capsys):
     assert "Traceback" not in err
     out_h5 = tmp_path / "out.h5"
     assert out_h5.is_file()
-    assert not (tmp_path / "out.h5.tmp").exists()
+    assert not list(tmp_path.glob("out.h5*.tmp"))
     assert (tmp_path / "out.png").is_file()
     assert (tmp_path / "out.png").stat().st_size > 0
     with h5py.File(out_h5, "r") as f:
@@ -214,7 +214,7 @@ def test_no_plot_writes_no_png(tmp_path, capsys):
     assert status == 0, capsys.readouterr().err
     assert (tmp_path / "run.h5").is_file()
     assert not (tmp_path / "run.png").exists()
-    assert not (tmp_path / "run.h5.tmp").exists()
+    assert not list(tmp_path.glob("run.h5*.tmp"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5"]
 
 

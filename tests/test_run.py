@@ -1,5 +1,7 @@
 """Whole runs: batching does not change a realisation, runs repeat exactly, files are complete."""
 
+import os
+
 import h5py
 import numpy as np
 import pytest
@@ -107,7 +109,7 @@ def test_crash_during_write_leaves_no_finished_looking_file(tmp_path, monkeypatc
     out = tmp_path / "crash.h5"
     with pytest.raises(RuntimeError):
         run_ensemble(Params(samples=1, **FAST), out, progress=False)
-    assert not out.exists() and not (tmp_path / "crash.h5.tmp").exists()
+    assert not out.exists() and not list(tmp_path.glob("crash.h5*.tmp"))
 
 
 def test_hold_protocol_pauses_loading_during_avalanches(tmp_path):
@@ -197,3 +199,25 @@ def test_stop_progress_counts_each_realisation_to_its_own_stop(capsys):
     assert len(seen) > 3 and np.all(np.diff(seen) >= 0) and 0 < seen[0] < 1 and seen[-1] == 1.0
     err = capsys.readouterr().err  # the bar: a percentage, then the step and strain beside it
     assert "%|" in err and "step=" in err and "strain=" in err
+
+
+def test_temporary_files_are_per_writer_and_a_dead_writers_are_removed(tmp_path):
+    """Two processes writing one output (overlapping sweeps) each write their own temporary file;
+    the leftover of a writer that died on this host goes, a live one's and another host's stay."""
+    import socket
+    import subprocess
+    import sys
+
+    from shrinkwarp.io import temporary_path
+
+    out = tmp_path / "run.h5"
+    host = socket.gethostname()
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = tmp_path / f"run.h5.{host}-{int(gone.stdout)}.tmp"
+    alive = tmp_path / f"run.h5.{host}-{os.getppid()}.tmp"
+    elsewhere = tmp_path / "run.h5.otherhost-1.tmp"
+    for f in (dead, alive, elsewhere):
+        f.write_bytes(b"partial")
+    mine = temporary_path(out)
+    assert mine.name == f"run.h5.{host}-{os.getpid()}.tmp"
+    assert not dead.exists() and alive.exists() and elsewhere.exists()
