@@ -226,6 +226,14 @@ def _params_from_args(args) -> tuple[Params, bool]:
     demo = not values and not args.resume
     if demo:
         values = dict(DEMO)
+    if args.resume:
+        # the checkpoint's own parameters (a demo run's too), not the defaults, under the given
+        # ones: those may change the device or the chunk length; any other change is refused
+        from .run import checkpoint_params, checkpoint_path
+
+        ckpt = checkpoint_path(args.output)
+        if ckpt.is_file():
+            values = {**checkpoint_params(ckpt), **values}
     try:
         params = Params(**values)
     except TypeError as exc:  # a config value of the wrong shape, e.g. a table
@@ -249,6 +257,11 @@ def _cmd_run(args) -> int:
 
     params, demo = _params_from_args(args)
     _check_output(args.output)
+    from .run import checkpoint_path
+
+    if checkpoint_path(args.output).is_file() and not args.resume:
+        raise ParameterError("--resume", "given: OUTPUT.ckpt holds an interrupted run (continue it with --resume, "
+                             "or remove the file to start afresh)", str(checkpoint_path(args.output)))
     if demo:
         print(
             f"shrinkwarp: demo run {DEMO} on {params.device} (fast loading, not quasi-static); "

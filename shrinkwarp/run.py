@@ -194,8 +194,26 @@ def load_checkpoint(path, params: Params) -> tuple[dict, float]:
         # a job retried on another worker may run on another GPU, with other chunks: same physics
         diff = params.differences(json.loads(f.attrs["params_json"]))
         if diff:
-            raise RunFileError(f"{path}: the checkpoint was made with other parameters ({', '.join(diff)})")
+            listed = ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in diff.items())
+            raise RunFileError(f"{path}: the checkpoint was made with other parameters ({listed})")
         return {name: f[name][()] for name in f}, float(f.attrs["wall_time"])
+
+
+def checkpoint_params(path) -> dict:
+    """The parameters a checkpoint was made with (``Params.to_dict()``), to resume it as it was."""
+    import json
+
+    import h5py
+
+    from .io import RunFileError
+
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != "shrinkwarp.checkpoint":
+                raise RunFileError(f"{path}: not a shrinkwarp checkpoint")
+            return json.loads(f.attrs["params_json"])
+    except OSError:
+        raise RunFileError(f"{path}: not a readable checkpoint") from None
 
 
 def apply_preload(solver):

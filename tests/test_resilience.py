@@ -61,7 +61,23 @@ def test_resume_refuses_other_parameters(tmp_path, capsys):
 
     save_checkpoint(checkpoint_path(out), solver_params, make_solver(6.0, samples=2), wall_time=0.0)
     assert cli.main(["run", *ARGS, "--resume", "-o", str(out)]) == 2
-    assert "other parameters (rate)" in capsys.readouterr().err
+    assert "other parameters (rate 0.0003 there, 0.0001 here)" in capsys.readouterr().err
+    # a fresh run would throw the checkpoint away: refused without --resume
+    assert cli.main(["run", *ARGS, "-o", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err and checkpoint_path(out).is_file()
+    # --resume alone: the checkpoint's parameters (rate 3e-4), not the defaults; a checkpoint
+    # at step 0 of those parameters' own lattices
+    from shrinkwarp.model import build_model
+    from shrinkwarp.run import build_lattices
+    from shrinkwarp.solver import Solver
+
+    lattices, seeds, omegas = build_lattices(solver_params)
+    solver = Solver(build_model(lattices, solver_params, lattice_seeds=seeds, omega_max=omegas))
+    save_checkpoint(checkpoint_path(out), solver_params, solver, wall_time=0.0)
+    assert cli.main(["run", "--resume", "--quiet", "--no-plot", "-o", str(out)]) == 0
+    assert not checkpoint_path(out).is_file()
+    with h5py.File(out) as f:
+        assert float(f.attrs["rate"]) == 3e-4 and int(f.attrs["samples"]) == 2
 
 
 def test_diverging_realisation_stops_alone():
