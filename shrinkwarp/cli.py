@@ -533,8 +533,8 @@ def _throughputs(texts, radius_of):
             continue
         try:
             data = json.loads(path.read_text())
-            if "records" in data:  # a sweep --record file
-                for r in data["records"]:
+            if "records" in data:  # a sweep --record file, with the earlier sweeps into it
+                for r in data["records"] + data.get("earlier", []):
                     if r["status"] not in ("ran", "resumed") or r["job"] not in radius_of:
                         continue
                     cells, secs = float(r["cell_steps"]), float(r["solve_time"])

@@ -339,11 +339,26 @@ def sweep_timing(records: list[dict], started: float, finished: float, workers: 
     }
 
 
-def _write_record(path, jobs, records, started, finished, workers, mode) -> None:
+def earlier_records(path) -> list[dict]:
+    """What an existing record file holds of earlier sweeps: the records of its jobs that ran,
+    resumed or failed, and its own ``earlier`` ones (a rerun into the same file keeps them, where
+    it used to overwrite them with 'skipped'); [] without a readable file."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(data, dict):
+        return []
+    return list(data.get("earlier", [])) + [r for r in data.get("records", []) if r.get("status") != "skipped"]
+
+
+def _write_record(path, jobs, records, started, finished, workers, mode, earlier=()) -> None:
     """The sweep's record (``--record``): its jobs, what each did and where the time went.
     Written again after every job, so a sweep that is killed keeps the records of its finished
     jobs; ``pending`` names the jobs without a record yet (empty once the sweep has ended), and
-    the timing then runs to the end of the last job recorded."""
+    the timing then runs to the end of the last job recorded. ``earlier``: the records of
+    earlier sweeps into the same file (``earlier_records``), kept beside this one's, outside its
+    timing."""
     from . import __version__
 
     path = Path(path)
@@ -351,7 +366,7 @@ def _write_record(path, jobs, records, started, finished, workers, mode) -> None
     recorded = {r["job"] for r in records}
     data = {"mode": mode, "version": __version__, "jobs": [j.name for j in jobs],
             "pending": [j.name for j in jobs if j.name not in recorded], "records": records,
-            "timing": sweep_timing(records, started, finished, workers)}
+            "timing": sweep_timing(records, started, finished, workers), "earlier": list(earlier)}
     from .io import temporary_path
 
     tmp = temporary_path(path)
@@ -381,6 +396,7 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
     _refuse_stale(jobs)
     todo = [job for job in jobs if not is_complete(job.path)]
     records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
+    earlier = earlier_records(record) if record is not None else []
     failed = 0
     with tqdm(total=len(todo), unit="job", disable=not progress) as bar:
         for job in todo:
@@ -392,7 +408,7 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
             bar.update(1)
             bar.set_postfix(done=bar.n - failed, failed=failed)
             if record is not None:  # after every job (with nothing to run, an earlier record stays)
-                _write_record(record, jobs, records, started, time.time(), ["main"], "serial")
+                _write_record(record, jobs, records, started, time.time(), ["main"], "serial", earlier)
     return records
 
 
@@ -427,6 +443,7 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
     _refuse_stale(jobs)
     todo = [job for job in jobs if not is_complete(job.path)]
     records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
+    earlier = earlier_records(record) if record is not None else []
     if not todo:
         return records
     cluster = None
@@ -468,7 +485,7 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
             bar.update(1)
             bar.set_postfix(done=done - failed, running=running, queued=len(todo) - done - running, failed=failed)
             if record is not None:
-                _write_record(record, jobs, records, started, time.time(), names, "dask")
+                _write_record(record, jobs, records, started, time.time(), names, "dask", earlier)
         bar.close()
         finished = time.time()
     finally:
@@ -476,5 +493,5 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
         if cluster is not None:
             cluster.close()
     if record is not None:
-        _write_record(record, jobs, records, started, finished, names, "dask")
+        _write_record(record, jobs, records, started, finished, names, "dask", earlier)
     return records

@@ -106,3 +106,13 @@ def test_a_killed_sweep_keeps_the_records_of_its_finished_jobs(tmp_path, monkeyp
     assert [r["job"] for r in data["records"]] == [jobs[0].name]
     assert data["pending"] == [jobs[1].name, jobs[2].name]
     assert data["timing"]["jobs_run"] == 1 and data["timing"]["cell_steps"] == 1000
+    assert data["earlier"] == []
+    # a second sweep into the same file keeps the first's records under "earlier" (they were
+    # overwritten), outside its own timing; a third keeps both
+    calls.append("x")  # the fake no longer interrupts
+    for n, before in ((2, 1), (3, 4)):
+        sweep.run_serial(jobs, progress=False, record=record)
+        data = json.loads(record.read_text())
+        assert len(data["records"]) == 3 and len(data["earlier"]) == before, n
+        assert data["timing"]["jobs_run"] == 3 and data["timing"]["cell_steps"] == 3000
+    assert [r["job"] for r in data["earlier"]] == [jobs[0].name] + [j.name for j in jobs]
