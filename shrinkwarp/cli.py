@@ -163,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "JSON file (the mean of its two phases), or a `sweep --record` file (the cell-steps per "
                          "second of solve time its jobs reached, per radius and device kind, for jobs of those; "
                          "low where slices shared a GPU); may be given several times, records taking precedence")
-    sw.add_argument("--strain-estimate", default="0.03",
+    sw.add_argument("--strain-estimate", default=None,
                     help="shrinkage at which a realisation stops, for the dry run's estimate (default 0.03; "
                          "an [[override]] with strain_estimate sets it for its grid points)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -433,6 +433,16 @@ def _cmd_sweep(args) -> int:
     if gpus is not None and (args.scheduler is not None or workers is not None):
         given = "--scheduler" if args.scheduler is not None else "--workers"
         raise ParameterError("--gpus", "no --scheduler or --workers beside it (it sizes the local cluster)", given)
+    if workers is not None and args.scheduler is not None:
+        raise ParameterError("--workers", "no --scheduler beside it (it sizes the local cluster)", args.scheduler)
+    # options that only one mode reads: refused elsewhere rather than silently ignored
+    if not args.dry_run:
+        for flag, value in (("--throughput", args.throughput), ("--strain-estimate", args.strain_estimate)):
+            if value is not None:
+                raise ParameterError(flag, "--dry-run beside it (it is for the dry run's estimate)", value)
+    elif args.record is not None:
+        raise ParameterError("--record", "no --dry-run beside it (a dry run runs no job to record)", str(args.record))
+    strain = _number(args.strain_estimate or "0.03", "strain_estimate", float, "a number in (0, 1)", lambda v: 0 < v < 1)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
     radius_of = {j.name: j.params.radius for j in jobs}  # of the whole campaign, for --throughput records
     if args.jobs is not None:
@@ -450,7 +460,6 @@ def _cmd_sweep(args) -> int:
                 return per_radius[key], "record"
             return (rate, "given") if rate else (None, None)
 
-        strain = _number(args.strain_estimate, "strain_estimate", float, "a number in (0, 1)", lambda v: 0 < v < 1)
         total = seconds = 0.0
         left = []  # the jobs to run (each file is opened once)
         for job in jobs:

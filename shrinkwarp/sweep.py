@@ -149,7 +149,8 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
                            ("samples_per_job", per_job, per_job >= 1 if isinstance(per_job, int) else False),
                            ("checkpoint_every", every, every >= 0 if isinstance(every, int) else False)):
         if not ok or isinstance(value, bool):
-            raise ParameterError(f"campaign.{key}", "a positive integer", value)
+            raise ParameterError(f"campaign.{key}", "an integer >= 0" if key == "checkpoint_every" else "a positive integer",
+                                 value)
     base = {k.replace("-", "_"): v for k, v in campaign.get("base", {}).items()}
     grid = {k.replace("-", "_"): v for k, v in campaign.get("grid", {}).items()}
     keys = sorted(grid)
@@ -457,6 +458,9 @@ def run_sweep(jobs: list[Job], *, scheduler: str | None = None, workers: int | N
                 seen = f"1 to the {gpus} GPU(s) Warp sees" if gpus else "a GPU, and Warp sees none here"
                 raise ParameterError("--gpus", seen, device_count)
             device_count = device_count or max(1, gpus)
+            if workers is not None:
+                raise ParameterError("--workers", "CPU jobs only: CUDA jobs get one worker per GPU (size them with "
+                                     "--gpus)", workers)
         elif device_count is not None:
             raise ParameterError("--gpus", "CUDA jobs only: these run on the CPU (size them with --workers)",
                                  device_count)

@@ -150,6 +150,21 @@ def test_no_process_pool_inside_daemonic_workers():
     assert can_spawn_processes()
 
 
+@pytest.mark.parametrize("extra, named", [
+    (["--throughput", "1e6"], "--throughput"),  # read by the dry run only
+    (["--strain-estimate", "0.02"], "--strain-estimate"),
+    (["--dry-run", "--strain-estimate", "7"], "strain_estimate"),  # out of (0, 1), dry run or not
+    (["--dry-run", "--record", "r.json"], "--record"),  # a dry run runs nothing to record
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers"),  # sizes the local cluster only
+])
+def test_sweep_refuses_options_it_would_ignore(campaign, capsys, extra, named):
+    from shrinkwarp import cli
+
+    assert cli.main(["sweep", str(campaign), "--quiet", *extra]) == 2
+    assert named in capsys.readouterr().err
+    assert not (campaign.parent / "out").exists()  # nothing ran
+
+
 def test_dry_run_estimates_time(campaign, capsys):
     from shrinkwarp import cli
 
@@ -361,3 +376,5 @@ def test_sweep_record_and_gpu_count(campaign, capsys, monkeypatch):
                  for j in expand_jobs(load_campaign(campaign), root=campaign.parent) if "radius6" in j.name]
     with pytest.raises(ParameterError, match="1 to the 2 GPU"):
         sweep.run_sweep(cuda_jobs, device_count=3, progress=False)
+    with pytest.raises(ParameterError, match="one worker per GPU"):  # --workers would be ignored
+        sweep.run_sweep(cuda_jobs, workers=2, progress=False)
