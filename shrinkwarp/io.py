@@ -115,6 +115,28 @@ def temporary_path(path: Path) -> Path:
     return path.with_name(f"{path.name}.{_writer_tag()}.tmp")
 
 
+def _durable_replace(tmp: Path, path: Path) -> None:
+    """Rename ``tmp`` to ``path`` after its data reached the disk, then make the rename durable:
+    after a crash of the machine (not only of the process) the name holds the whole file or the
+    previous one, never an empty one, which some file systems allow without these syncs."""
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+    try:
+        fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:  # a directory that cannot be opened (some platforms): the rename stands
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 @contextmanager
 def atomic_h5(path, fmt: str, version: int):
     """An HDF5 file written under a temporary name (``temporary_path``) and renamed to ``path``
@@ -136,7 +158,7 @@ def atomic_h5(path, fmt: str, version: int):
             f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
             yield f
             f.attrs["complete"] = True
-        os.replace(tmp, path)
+        _durable_replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -221,3 +221,20 @@ def test_temporary_files_are_per_writer_and_a_dead_writers_are_removed(tmp_path)
     mine = temporary_path(out)
     assert mine.name == f"run.h5.{host}-{os.getpid()}.tmp"
     assert not dead.exists() and alive.exists() and elsewhere.exists()
+
+
+def test_finished_files_are_synced_before_and_after_the_rename(tmp_path, monkeypatch):
+    """The temporary file reaches the disk before it takes the final name, and the directory
+    after: a machine crash leaves the whole file or none under the name, not an empty one."""
+    import stat
+
+    import shrinkwarp.io as io
+
+    synced = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(io.os, "fsync", lambda fd: (synced.append(("fsync", stat.S_ISDIR(os.fstat(fd).st_mode))),
+                                                    real_fsync(fd))[1])
+    monkeypatch.setattr(io.os, "replace", lambda a, b: (synced.append(("replace", None)), real_replace(a, b))[1])
+    with io.atomic_h5(tmp_path / "f.h5", "test", 1) as f:
+        f.attrs["x"] = 1
+    assert synced == [("fsync", False), ("replace", None), ("fsync", True)]
