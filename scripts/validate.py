@@ -159,14 +159,23 @@ def case_params(case: Case, args):
                          snapshot_damages=()), **overrides)
 
 
-def stale_reason(case: Case, args, summary: dict) -> str | None:
-    """For a case whose statistics are in OUT: the parameters (other than the device and the chunk
-    length) in which its line of ``summary`` (OUT's) differs from what this invocation would run;
-    None if none."""
+def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> str | None:
+    """For a case done in OUT (its statistics file and its line of ``summary``): the parameters
+    (other than the device and the chunk length) in which its line, or the statistics file
+    itself (``out`` given), differs from what this invocation would run; None if none."""
     row = summary.get(case.name)
     if row is None:
         return "no line in summary.jsonl"
     differ = case_params(case, args).differences(row["params"])
+    if out is not None and not differ:
+        import h5py
+
+        try:
+            with h5py.File(out / f"{case.name}_stats.h5", "r") as f:
+                made = json.loads(f.attrs["params_json"])
+        except (OSError, KeyError, ValueError):
+            return "its statistics file is unreadable"
+        differ = case_params(case, args).differences(made)
     if case.overrides.get("quasistatic"):
         from shrinkwarp.quasistatic import SOLVER_VERSION
 
@@ -346,9 +355,11 @@ def main(argv=None) -> int:
         cases = [c for c in cases if fnmatch.fnmatchcase(c.name, args.cases)]
         if not cases:
             parser.error(f"no case of {', '.join(args.studies) or 'the studies named'} matches --cases {args.cases!r}")
-    done = [c for c in cases if (args.out / f"{c.name}_stats.h5").is_file()]
     summary = _read_summary(args.out)
-    stale = [(c, why) for c in done if (why := stale_reason(c, args, summary))]
+    # done: the statistics file and the summary line written after it (a process killed between
+    # the two left a file without a line: that case runs again, not "results of other parameters")
+    done = [c for c in cases if (args.out / f"{c.name}_stats.h5").is_file() and c.name in summary]
+    stale = [(c, why) for c in done if (why := stale_reason(c, args, summary, args.out))]
     if stale:  # reusing them would pass other parameters off as these
         parser.error(f"{args.out} holds results of other parameters: "
                      + "; ".join(f"{c.name}: {why}" for c, why in stale) + " (use another --out)")

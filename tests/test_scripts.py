@@ -108,14 +108,32 @@ def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
     main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
     argv = ["dt", "--radius", "15", "--samples", "8", "--device", "cpu", "--adhesions", "0.08",
             "--out", str(tmp_path / "out"), "--work", str(tmp_path / "work"), "--cases", "a0p08_rate1e-05"]
+    import h5py
+
     (tmp_path / "out").mkdir()
-    (tmp_path / "out" / "a0p08_rate1e-05_stats.h5").write_bytes(b"")
-    row = {"case": "a0p08_rate1e-05", "params": Params(radius=15, samples=8, d_max=0.3, snapshot_damages=()).to_dict()}
+    stats = tmp_path / "out" / "a0p08_rate1e-05_stats.h5"
+    made = Params(radius=15, samples=8, d_max=0.3, snapshot_damages=()).to_dict()
+
+    def write_stats_file(params):  # a stand-in: validate.py reads only the parameters of the run
+        with h5py.File(stats, "w") as f:
+            f.attrs["params_json"] = json.dumps(params)
+
+    write_stats_file(made)
+    # a statistics file without its summary line (killed between the two): not done, runs again
+    assert main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3", "--budget", "0"]) == 0
+    assert "a0p08_rate1e-05 and later cases not started" in capsys.readouterr().err
+    row = {"case": "a0p08_rate1e-05", "params": made}
     (tmp_path / "out" / "summary.jsonl").write_text(json.dumps(row) + "\n")
     with pytest.raises(SystemExit) as info:
         main(argv)
     assert info.value.code == 2 and "d_max 0.3 there, 0.4 here" in capsys.readouterr().err
     assert main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3"]) == 0  # the same parameters: reused
+    # the line agrees but the statistics file was made with other parameters: refused as well
+    write_stats_file({**made, "rate": 2e-5})
+    with pytest.raises(SystemExit) as info:
+        main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3"])
+    assert info.value.code == 2 and "rate 2e-05 there, 1e-05 here" in capsys.readouterr().err
+    write_stats_file(made)
     with pytest.raises(SystemExit) as info:
         main(argv[:-1] + ["*nothing*"])
     assert info.value.code == 2 and "matches --cases" in capsys.readouterr().err
