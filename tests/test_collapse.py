@@ -98,3 +98,22 @@ def test_derived_errors_of_nu_beta_gamma():
     assert beta == 0 and blo == 0 and bhi == pytest.approx(4 / 3 * 0.03)
     beta, (blo, bhi) = _derived_errors(fit((np.inf, 0.1), b=0.0, b_errors=(0.0, 0.03)))["beta"]
     assert bhi == pytest.approx(4 / 3 * 0.03)  # 0 * inf: no contribution
+
+
+def test_fixed_limit_shift_without_a_power_law_is_no_fit():
+    """The paper's Fig. 9 fit with d_c(inf) from the collapse: bond percolation's d_c(R), flat
+    within errors and on both sides of d_c(inf), ran (unbounded) to 1/nu = 8.4 with NaN errors;
+    at a bound of 1/nu it is no fit. Shifts that follow a power law are fitted."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from shrinkwarp.analysis.collapse import _shift_with_fixed_limit
+
+    sizes = np.array([30.0, 60.0, 90.0, 120.0, 240.0])
+    flat = SimpleNamespace(sizes=sizes, d_c=np.array([0.6620, 0.6541, 0.6602, 0.6572, 0.6586]),
+                           d_c_err=np.array([0.0063, 0.0036, 0.0016, 0.0017, 0.0008]))
+    assert np.all(np.isnan(_shift_with_fixed_limit(flat, 0.6603)))
+    shifted = SimpleNamespace(sizes=sizes, d_c=0.15 + 0.9 * sizes ** -0.75, d_c_err=np.full(5, 1e-4))
+    a, a_err, x, x_err = _shift_with_fixed_limit(shifted, 0.15)
+    assert a == pytest.approx(0.9, rel=1e-4) and x == pytest.approx(0.75, rel=1e-4) and 0 < x_err < 0.01

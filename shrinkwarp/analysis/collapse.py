@@ -160,7 +160,8 @@ def _shift_with_fixed_limit(data, d_c_inf):
 
     Returns (A, A_err, inv_nu, inv_nu_err), NaN where the fit cannot be made (fewer than three
     sizes with a d_c and an error, or a fit that does not converge, e.g. when d_c(R) - d_c(inf)
-    changes sign). The errors take d_c(inf) as exact.
+    changes sign, or a 1/nu at a bound of ``scaling.INV_NU_RANGE``). The errors take d_c(inf) as
+    exact.
     """
     import warnings
 
@@ -172,12 +173,15 @@ def _shift_with_fixed_limit(data, d_c_inf):
         return nan
     sizes, diff, sigma = data.sizes[ok], data.d_c[ok] - d_c_inf, data.d_c_err[ok]
     guess = (diff[0] * sizes[0] ** 0.75, 0.75)
+    lo, hi = scaling.INV_NU_RANGE
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", OptimizeWarning)  # reported as NaN errors instead
             (a, x), cov = curve_fit(lambda r, a, x: a * r ** (-x), sizes, diff, p0=guess, sigma=sigma,
-                                    absolute_sigma=True, maxfev=20000)
+                                    absolute_sigma=True, bounds=([-np.inf, lo], [np.inf, hi]), maxfev=20000)
     except (RuntimeError, ValueError):
+        return nan
+    if not lo * 1.001 < x < hi / 1.001:  # 1/nu at a bound: no power law in these shifts (as fit_dc_shift)
         return nan
     err = np.sqrt(np.diag(cov)) if np.all(np.isfinite(cov)) else (np.nan, np.nan)
     return float(a), float(err[0]), float(x), float(err[1])
