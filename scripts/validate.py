@@ -181,6 +181,12 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
 
         if row.get("solver_version") != SOLVER_VERSION:
             differ["solver_version"] = (row.get("solver_version"), SOLVER_VERSION)
+    else:
+        from shrinkwarp.params import DYNAMIC_SOLVER_VERSION
+
+        made = row.get("solver_version", 1)  # lines written before it was recorded: version 1
+        if made != DYNAMIC_SOLVER_VERSION:
+            differ["solver_version"] = (made, DYNAMIC_SOLVER_VERSION)
     return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in differ.items()) or None
 
 
@@ -189,6 +195,7 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
 
     from shrinkwarp.analysis.stats import analyze_run, write_stats
     from shrinkwarp.io import open_run
+    from shrinkwarp.params import DYNAMIC_SOLVER_VERSION
     from shrinkwarp.run import run_ensemble
 
     params = case_params(case, args)
@@ -216,6 +223,7 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
         # solve_time: this process's stepping only; wall_time: every process of the case (resumes too)
         "solve_time": summary.solve_time, "wall_time": summary.wall_time, "resumed": resumed,
         "cell_steps_per_second": summary.cell_steps_per_second,
+        "solver_version": DYNAMIC_SOLVER_VERSION,
         **crit,
     }
     with open(out / "summary.jsonl", "a") as f:

@@ -28,6 +28,13 @@ class ParameterError(ValueError):
         super().__init__(f"{name}: must be {accepted}{got}")
 
 
+# The dynamic solver's version, recorded in run files and checkpoints: bump it with any change to
+# the kernels, the lattice or the integrator that changes results, so that finished job files
+# and checkpoints of the older code are refused as stale instead of reused or resumed. Files
+# written before it was recorded count as version 1.
+DYNAMIC_SOLVER_VERSION = 1
+
+
 @dataclass(frozen=True)
 class Params:
     """Parameters of one ensemble run (MODEL.md units: a = h = rho = E = 1).

@@ -10,7 +10,7 @@ import numpy as np
 
 from . import __version__
 from .io import RealisationResult, write_run
-from .params import Params
+from .params import DYNAMIC_SOLVER_VERSION, Params
 
 __all__ = ["lattice_seed", "build_lattices", "collect_results", "run_ensemble", "RunSummary"]
 
@@ -169,6 +169,7 @@ def save_checkpoint(path, params: Params, solver, *, wall_time: float):
 
     with atomic_h5(Path(path), "shrinkwarp.checkpoint", 1) as f:
         f.attrs["shrinkwarp_version"] = __version__
+        f.attrs["solver_version"] = DYNAMIC_SOLVER_VERSION
         f.attrs["params_json"] = json.dumps(params.to_dict(), sort_keys=True)
         f.attrs["wall_time"] = wall_time
         for name, values in solver.state_arrays().items():
@@ -193,6 +194,9 @@ def load_checkpoint(path, params: Params) -> tuple[dict, float]:
             raise RunFileError(f"{path}: not a shrinkwarp checkpoint")
         # a job retried on another worker may run on another GPU, with other chunks: same physics
         diff = params.differences(json.loads(f.attrs["params_json"]))
+        made = int(f.attrs.get("solver_version", 1))
+        if made != DYNAMIC_SOLVER_VERSION:
+            diff["solver_version"] = (made, DYNAMIC_SOLVER_VERSION)
         if diff:
             listed = ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in diff.items())
             raise RunFileError(f"{path}: the checkpoint was made with other parameters ({listed})")
@@ -286,6 +290,7 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
     attrs = {
         "mode": "simulation",
         "shrinkwarp_version": __version__,
+        "solver_version": DYNAMIC_SOLVER_VERSION,
         "warp_version": wp.config.version,
         "device": str(model.device),
         "device_name": model.device.name,

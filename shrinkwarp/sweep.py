@@ -237,18 +237,25 @@ def is_complete(path: Path) -> bool:
 
 def stale_reason(job: Job) -> str | None:
     """For a finished job file made with other parameters than the job's (an edited campaign, an
-    override added later): which ones differ; None if they agree or the file is not finished.
-    The device and the chunk length do not count (they do not change the physics)."""
+    override added later) or another version of the dynamic solver (``DYNAMIC_SOLVER_VERSION``):
+    which ones differ; None if they agree or the file is not finished. The device and the chunk
+    length do not count (they do not change the physics)."""
     import json
 
     from .io import RunFileError, open_run
 
+    from .params import DYNAMIC_SOLVER_VERSION
+
     try:
         with open_run(job.path) as f:
             saved = json.loads(f.attrs["params_json"])
+            made = int(f.attrs.get("solver_version", 1))  # written before it was recorded: 1
+            dynamic = f.attrs.get("mode", "simulation") == "simulation"
     except (RunFileError, KeyError):
         return None
     differ = job.params.differences(saved)
+    if dynamic and made != DYNAMIC_SOLVER_VERSION:
+        differ["solver_version"] = (made, DYNAMIC_SOLVER_VERSION)
     return ", ".join(f"{k} {a!r} in the file, {b!r} in the campaign" for k, (a, b) in differ.items()) or None
 
 

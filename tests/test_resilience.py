@@ -62,6 +62,11 @@ def test_resume_refuses_other_parameters(tmp_path, capsys):
     save_checkpoint(checkpoint_path(out), solver_params, make_solver(6.0, samples=2), wall_time=0.0)
     assert cli.main(["run", *ARGS, "--resume", "-o", str(out)]) == 2
     assert "other parameters (rate 0.0003 there, 0.0001 here)" in capsys.readouterr().err
+    # a checkpoint of another version of the dynamic solver: refused, named
+    with h5py.File(checkpoint_path(out), "a") as f:
+        f.attrs["solver_version"] = 99
+    assert cli.main(["run", *ARGS, "--rate", "3e-4", "--resume", "-o", str(out)]) == 2
+    assert "solver_version 99 there" in capsys.readouterr().err
     # a fresh run would throw the checkpoint away: refused without --resume
     assert cli.main(["run", *ARGS, "-o", str(out)]) == 2
     assert "--resume" in capsys.readouterr().err and checkpoint_path(out).is_file()

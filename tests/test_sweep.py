@@ -312,6 +312,20 @@ def test_finished_files_of_other_parameters_are_stale(campaign, capsys):
     assert cli.main(["sweep", str(campaign), "--quiet"]) == 2  # refuses before running anything
     assert "move them away" in capsys.readouterr().err
     assert not jobs[1].path.exists()
+    # a file of the campaign's parameters made by another version of the dynamic solver: stale
+    import h5py
+
+    from shrinkwarp.params import DYNAMIC_SOLVER_VERSION
+
+    run_ensemble(first.params, first.path, progress=False)
+    assert stale_reason(first) is None
+    with h5py.File(first.path, "a") as f:
+        assert f.attrs["solver_version"] == DYNAMIC_SOLVER_VERSION
+        f.attrs["solver_version"] = DYNAMIC_SOLVER_VERSION + 1
+    assert f"solver_version {DYNAMIC_SOLVER_VERSION + 1} in the file" in stale_reason(first)
+    with h5py.File(first.path, "a") as f:  # written before the version was recorded: version 1
+        del f.attrs["solver_version"]
+    assert (stale_reason(first) is None) == (DYNAMIC_SOLVER_VERSION == 1)
 
 
 def test_sweep_timing_accounts_for_every_worker():
