@@ -190,6 +190,20 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
     return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in differ.items()) or None
 
 
+def _finished_raw(raw: Path, params) -> bool:
+    """Whether ``raw`` is a finished run file of ``params`` and of this dynamic solver."""
+    from shrinkwarp.io import RunFileError, open_run
+    from shrinkwarp.params import DYNAMIC_SOLVER_VERSION
+
+    try:
+        with open_run(raw) as f:
+            made = json.loads(f.attrs["params_json"])
+            version = int(f.attrs.get("solver_version", 1))
+    except (RunFileError, KeyError, ValueError):
+        return False
+    return not params.differences(made) and version == DYNAMIC_SOLVER_VERSION
+
+
 def run_case(case: Case, args, out: Path, work: Path) -> dict:
     import numpy as np
 
@@ -204,13 +218,17 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
     if case.overrides.get("quasistatic"):
         return _run_quasistatic_case(case, params, args, out, raw)
     resumed = (work / f"{case.name}.h5.ckpt").is_file()
-    summary = run_ensemble(params, raw, progress=not args.quiet, checkpoint_every=args.checkpoint_every,
-                           resume=resumed)
+    reused = not resumed and _finished_raw(raw, params)
+    if not reused:  # a finished raw file of these parameters (its analysis failed, or was killed) is kept
+        run_ensemble(params, raw, progress=not args.quiet, checkpoint_every=args.checkpoint_every, resume=resumed)
     with open_run(raw) as f:
         group = f["realisations"]
         # steps integrated: a preloaded realisation starts at the preload's loading step
         steps = np.array([group[k].attrs["final_step"] - group[k].attrs.get("start_step", 0) for k in group])
+        final_damage = np.array([group[k].attrs["final_damage"] for k in group])
+        final_strain = np.array([group[k].attrs["final_strain"] for k in group])
         device_name = str(f.attrs["device_name"])
+        times = {k: float(f.attrs[k]) for k in ("solve_time", "wall_time", "cell_steps_per_second")}
     stats = out / f"{case.name}_stats.h5"
     write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats)
     crit = _critical(stats)
@@ -218,11 +236,12 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
         "case": case.name, "reference": case.reference, "overrides": case.overrides,
         "params": params.to_dict(), "device_name": device_name,
         "steps_mean": float(steps.mean()), "steps_max": int(steps.max()),
-        "final_damage_mean": float(summary.final_damage.mean()),
-        "final_strain_mean": float(summary.final_strain.mean()),
-        # solve_time: this process's stepping only; wall_time: every process of the case (resumes too)
-        "solve_time": summary.solve_time, "wall_time": summary.wall_time, "resumed": resumed,
-        "cell_steps_per_second": summary.cell_steps_per_second,
+        "final_damage_mean": float(final_damage.mean()),
+        "final_strain_mean": float(final_strain.mean()),
+        # solve_time: the stepping of the process that finished the run; wall_time: every process
+        # of the case (resumes too); reused: the raw file of an earlier invocation was analysed
+        "solve_time": times["solve_time"], "wall_time": times["wall_time"], "resumed": resumed, "reused": reused,
+        "cell_steps_per_second": times["cell_steps_per_second"],
         "solver_version": DYNAMIC_SOLVER_VERSION,
         **crit,
     }

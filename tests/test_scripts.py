@@ -249,3 +249,23 @@ def test_validation_goes_on_past_a_failed_case_and_reports_what_it_cannot_compar
     assert main(argv + ["--cases", "a0p08_rate1e-05"]) == 0
     report = (out / "report.md").read_text()
     assert "| a0p08_rate1e-05_cdt0p3 | a0p08_rate1e-05 | CPU |" in report and "not compared: " in report
+
+
+def test_validation_analyses_a_finished_raw_file_instead_of_rerunning_it(tmp_path, capsys):
+    """A case whose raw file finished but whose analysis did not (a kill, a failed analysis) is
+    analysed from that file next time, not simulated again."""
+    main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
+    out, work = tmp_path / "out", tmp_path / "work"
+    argv = ["dt", "--radius", "4", "--samples", "2", "--device", "cpu", "--adhesions", "0.08", "--bootstrap", "5",
+            "--quiet", "--keep-raw", "--out", str(out), "--work", str(work), "--cases", "a0p08_rate1e-05"]
+    assert main(argv) == 0
+    raw = work / "a0p08_rate1e-05.h5"
+    first = json.loads((out / "summary.jsonl").read_text())
+    made = raw.stat().st_mtime_ns
+    (out / "summary.jsonl").unlink()
+    (out / "a0p08_rate1e-05_stats.h5").unlink()
+    assert main(argv) == 0
+    again = json.loads((out / "summary.jsonl").read_text())
+    assert raw.stat().st_mtime_ns == made and again["reused"] and not first["reused"]
+    for key in ("steps_mean", "final_damage_mean", "solve_time", "d_c"):
+        assert again[key] == first[key], key
