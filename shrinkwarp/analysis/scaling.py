@@ -884,7 +884,7 @@ class DcShiftFit:
         return 1.0 / self.inv_nu
 
 
-INV_NU_RANGE = (0.05, 5.0)  # 1/nu of a d_c(R) fit: 2D percolation has 0.75, the paper 0.75 +- 0.05
+INV_NU_RANGE = (0.05, 5.0)  # 1/nu of a d_c(R) fit: 2D percolation has 0.75, the paper fits 0.75
 
 
 def fit_dc_shift(sizes, d_c_of_R, *, d_c_err=None) -> DcShiftFit:
