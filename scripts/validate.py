@@ -166,7 +166,10 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
     row = summary.get(case.name)
     if row is None:
         return "no line in summary.jsonl"
-    differ = case_params(case, args).differences(row["params"])
+    params = case_params(case, args)
+    quasistatic = case.overrides.get("quasistatic")
+    # a dynamic case's line records the dynamic solver's version (lines written before it was: 1)
+    differ = params.differences(row["params"], **({} if quasistatic else {"solver_version": row.get("solver_version")}))
     if out is not None and not differ:
         import h5py
 
@@ -175,33 +178,25 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
                 made = json.loads(f.attrs["params_json"])
         except (OSError, KeyError, ValueError):
             return "its statistics file is unreadable"
-        differ = case_params(case, args).differences(made)
-    if case.overrides.get("quasistatic"):
+        differ = params.differences(made)
+    if quasistatic:
         from shrinkwarp.quasistatic import SOLVER_VERSION
 
         if row.get("solver_version") != SOLVER_VERSION:
             differ["solver_version"] = (row.get("solver_version"), SOLVER_VERSION)
-    else:
-        from shrinkwarp.params import DYNAMIC_SOLVER_VERSION
-
-        made = row.get("solver_version", 1)  # lines written before it was recorded: version 1
-        if made != DYNAMIC_SOLVER_VERSION:
-            differ["solver_version"] = (made, DYNAMIC_SOLVER_VERSION)
     return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in differ.items()) or None
 
 
 def _finished_raw(raw: Path, params) -> bool:
     """Whether ``raw`` is a finished run file of ``params`` and of this dynamic solver."""
     from shrinkwarp.io import RunFileError, open_run
-    from shrinkwarp.params import DYNAMIC_SOLVER_VERSION
 
     try:
         with open_run(raw) as f:
-            made = json.loads(f.attrs["params_json"])
-            version = int(f.attrs.get("solver_version", 1))
+            return not params.differences(json.loads(f.attrs["params_json"]),
+                                          solver_version=f.attrs.get("solver_version"))
     except (RunFileError, KeyError, ValueError):
         return False
-    return not params.differences(made) and version == DYNAMIC_SOLVER_VERSION
 
 
 def run_case(case: Case, args, out: Path, work: Path) -> dict:

@@ -137,6 +137,18 @@ def _durable_replace(tmp: Path, path: Path) -> None:
         os.close(fd)
 
 
+def atomic_write_text(path, text: str) -> None:
+    """Write a text file under a temporary name and rename it when written (``_durable_replace``)."""
+    path = Path(path)
+    tmp = temporary_path(path)
+    try:
+        tmp.write_text(text)
+        _durable_replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 @contextmanager
 def atomic_h5(path, fmt: str, version: int):
     """An HDF5 file written under a temporary name (``temporary_path``) and renamed to ``path``

@@ -33,6 +33,7 @@ class ParameterError(ValueError):
 # and checkpoints of the older code are refused as stale instead of reused or resumed. Files
 # written before it was recorded count as version 1.
 DYNAMIC_SOLVER_VERSION = 1
+_NOT_COMPARED = object()  # Params.differences without a solver version
 
 
 @dataclass(frozen=True)
@@ -148,14 +149,22 @@ class Params:
     # with other chunks
     NEUTRAL = ("device", "chunk_steps")
 
-    def differences(self, saved: dict) -> dict:
+    def differences(self, saved: dict, *, solver_version=_NOT_COMPARED) -> dict:
         """Fields (other than ``NEUTRAL``) in which ``saved``, a ``to_dict()`` stored as JSON, differs
-        from these parameters: {name: (saved value, this value)}."""
+        from these parameters: {name: (saved value, this value)}. ``solver_version``, if given: the
+        dynamic solver's version recorded beside ``saved`` (None where none was recorded: files
+        written before it was, version 1); it adds ``solver_version`` when it is not
+        ``DYNAMIC_SOLVER_VERSION``."""
         import json
 
         own = json.loads(json.dumps(self.to_dict()))
-        return {k: (saved.get(k), own.get(k)) for k in sorted(saved.keys() | own.keys())
-                if k not in self.NEUTRAL and saved.get(k) != own.get(k)}
+        out = {k: (saved.get(k), own.get(k)) for k in sorted(saved.keys() | own.keys())
+               if k not in self.NEUTRAL and saved.get(k) != own.get(k)}
+        if solver_version is not _NOT_COMPARED:
+            made = 1 if solver_version is None else int(solver_version)
+            if made != DYNAMIC_SOLVER_VERSION:
+                out["solver_version"] = (made, DYNAMIC_SOLVER_VERSION)
+        return out
 
 
 def _check_real(value, name, accepted, ok):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -176,11 +177,9 @@ def save_checkpoint(path, params: Params, solver, *, wall_time: float):
             f.create_dataset(name, data=values)
 
 
-def load_checkpoint(path, params: Params) -> tuple[dict, float]:
-    """State arrays and elapsed wall time of a checkpoint; its parameters must equal ``params``
-    (except the device and the chunk length, which do not change the physics)."""
-    import json
-
+@contextmanager
+def _checkpoint_file(path):
+    """A checkpoint opened for reading, its format checked."""
     import h5py
 
     from .io import RunFileError
@@ -192,11 +191,20 @@ def load_checkpoint(path, params: Params) -> tuple[dict, float]:
     with f:
         if f.attrs.get("format") != "shrinkwarp.checkpoint":
             raise RunFileError(f"{path}: not a shrinkwarp checkpoint")
+        yield f
+
+
+def load_checkpoint(path, params: Params) -> tuple[dict, float]:
+    """State arrays and elapsed wall time of a checkpoint; its parameters must equal ``params``
+    (except the device and the chunk length, which do not change the physics), and its solver
+    version ``DYNAMIC_SOLVER_VERSION``."""
+    import json
+
+    from .io import RunFileError
+
+    with _checkpoint_file(path) as f:
         # a job retried on another worker may run on another GPU, with other chunks: same physics
-        diff = params.differences(json.loads(f.attrs["params_json"]))
-        made = int(f.attrs.get("solver_version", 1))
-        if made != DYNAMIC_SOLVER_VERSION:
-            diff["solver_version"] = (made, DYNAMIC_SOLVER_VERSION)
+        diff = params.differences(json.loads(f.attrs["params_json"]), solver_version=f.attrs.get("solver_version"))
         if diff:
             listed = ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in diff.items())
             raise RunFileError(f"{path}: the checkpoint was made with other parameters ({listed})")
@@ -207,17 +215,8 @@ def checkpoint_params(path) -> dict:
     """The parameters a checkpoint was made with (``Params.to_dict()``), to resume it as it was."""
     import json
 
-    import h5py
-
-    from .io import RunFileError
-
-    try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("format") != "shrinkwarp.checkpoint":
-                raise RunFileError(f"{path}: not a shrinkwarp checkpoint")
-            return json.loads(f.attrs["params_json"])
-    except OSError:
-        raise RunFileError(f"{path}: not a readable checkpoint") from None
+    with _checkpoint_file(path) as f:
+        return json.loads(f.attrs["params_json"])
 
 
 def apply_preload(solver):

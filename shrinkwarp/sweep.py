@@ -36,6 +36,7 @@ dask-kubernetes: start the cluster there and pass its scheduler address).
 
 from __future__ import annotations
 
+import collections
 import itertools
 import json
 import math
@@ -172,10 +173,8 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
             stem = f"{name}_{label}_s{first:05d}" if label else f"{name}_s{first:05d}"
             jobs.append(Job(name=stem, params=params, path=out / f"{stem}.h5", checkpoint_every=every,
                             strain_estimate=strain))
-    seen: dict[str, int] = {}
-    for job in jobs:  # two jobs in one file: the second would find the first's and skip
-        seen[job.name] = seen.get(job.name, 0) + 1
-    twice = sorted(n for n, c in seen.items() if c > 1)
+    # two jobs in one file: the second would find the first's and skip
+    twice = sorted(n for n, c in collections.Counter(j.name for j in jobs).items() if c > 1)
     if twice:
         raise ParameterError("grid", "values that give every job its own name (a value listed twice?)",
                              ", ".join(twice[:3]) + (" ..." if len(twice) > 3 else ""))
@@ -244,18 +243,15 @@ def stale_reason(job: Job) -> str | None:
 
     from .io import RunFileError, open_run
 
-    from .params import DYNAMIC_SOLVER_VERSION
-
     try:
         with open_run(job.path) as f:
             saved = json.loads(f.attrs["params_json"])
-            made = int(f.attrs.get("solver_version", 1))  # written before it was recorded: 1
-            dynamic = f.attrs.get("mode", "simulation") == "simulation"
+            # the dynamic solver's version, for files of the dynamic solver
+            recorded = ({"solver_version": f.attrs.get("solver_version")}
+                        if f.attrs.get("mode", "simulation") == "simulation" else {})
     except (RunFileError, KeyError):
         return None
-    differ = job.params.differences(saved)
-    if dynamic and made != DYNAMIC_SOLVER_VERSION:
-        differ["solver_version"] = (made, DYNAMIC_SOLVER_VERSION)
+    differ = job.params.differences(saved, **recorded)
     return ", ".join(f"{k} {a!r} in the file, {b!r} in the campaign" for k, (a, b) in differ.items()) or None
 
 
@@ -375,11 +371,9 @@ def _write_record(path, jobs, records, started, finished, workers, mode, earlier
     data = {"mode": mode, "version": __version__, "jobs": [j.name for j in jobs],
             "pending": [j.name for j in jobs if j.name not in recorded], "records": records,
             "timing": sweep_timing(records, started, finished, workers), "earlier": list(earlier)}
-    from .io import temporary_path
+    from .io import atomic_write_text
 
-    tmp = temporary_path(path)
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    tmp.replace(path)
+    atomic_write_text(path, json.dumps(data, indent=1) + "\n")
 
 
 def _refuse_stale(jobs: list[Job]) -> None:
