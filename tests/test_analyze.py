@@ -33,6 +33,10 @@ def test_analyze_writes_stats_and_pictures(perc_file, tmp_path, capsys):
     stats = read_stats(out)
     curves, crit = stats["curves"], stats["critical"]
     assert stats["attrs"]["source_mode"] == "percolation" and stats["attrs"]["samples"] == 8
+    # which realisation each row is: the lattice seeds of the run's rule, in file order
+    from shrinkwarp.run import lattice_seed
+
+    assert list(stats["per_realisation"]["lattice_seed"]) == [lattice_seed(5, k) for k in range(8)]
     assert curves["m_max"][0] == pytest.approx(1.0) and np.all(np.diff(curves["m_max"]) <= 1e-12)
     assert 0.55 < crit["d_c"] < 0.75 and crit["d_c_err"] > 0 and len(crit["boot_d_c"]) == 20
     # 0.5, 1 and 1.5 d_c by default; 1.5 d_c lies beyond d_max = 0.9 and is reported as skipped
@@ -78,6 +82,9 @@ def test_analyze_leaves_out_diverged_realisations(perc_file, tmp_path, capsys):
     assert "left out 1 diverged realisation(s): 00002" in capsys.readouterr().err
     assert read_stats(out)["attrs"]["samples"] == 7
     assert json.loads(read_stats(out)["attrs"]["excluded_json"]) == ["00002"]
+    from shrinkwarp.run import lattice_seed
+
+    assert list(read_stats(out)["per_realisation"]["lattice_seed"]) == [lattice_seed(5, k) for k in (0, 1, 3, 4, 5, 6, 7)]
 
 
 def test_analyze_of_an_ensemble_stopped_before_its_peak(tmp_path, capsys):

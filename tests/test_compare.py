@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from shrinkwarp.analysis.compare import curve_test, paired_d_c, same_realisations
+from shrinkwarp.analysis.compare import common_realisations, compare_stats, curve_test, paired_d_c
 
 
 def _ensembles(rng, k=20, g=60, shift=0.0, lattice=5.0, noise=1.0, shared=True):
@@ -95,13 +95,84 @@ def test_paired_d_c_measures_a_peak_shift():
     assert np.isnan(cut["difference"]) and np.isnan(cut["z"])
 
 
-def test_same_realisations_reads_the_run_parameters():
+def _stats(params, samples=None, sources=("run.h5",), seeds=None, excluded=()):
+    """A stand-in for read_stats: the attributes and per-realisation rows the pairing reads."""
+    k = params["samples"] if samples is None else samples
+    per = {"m_av": np.zeros((k, 3))}
+    if seeds is not None:
+        per["lattice_seed"] = np.asarray(seeds)
+    return {"attrs": {"params_json": json.dumps(params), "samples": k, "sources_json": json.dumps(list(sources)),
+                      "excluded_json": json.dumps(list(excluded))}, "per_realisation": per}
+
+
+def test_common_realisations_by_lattice_seed():
+    from shrinkwarp.run import lattice_seed
+
     params = {"radius": 15.0, "delta": 1.0, "seed": 0, "first_sample": 0, "samples": 8, "damping": 0.1}
-    a = {"params_json": json.dumps(params), "samples": 8}
-    assert same_realisations(a, {"params_json": json.dumps({**params, "damping": 1.6}), "samples": 8})
-    assert not same_realisations(a, {"params_json": json.dumps({**params, "seed": 1}), "samples": 8})
-    assert not same_realisations(a, {"params_json": json.dumps(params), "samples": 7})  # one left out
-    assert not same_realisations(a, {"samples": 8})
-    pooled = {"params_json": json.dumps(params), "samples": 8, "sources_json": json.dumps(["job0.h5", "job1.h5"])}
-    assert not same_realisations(a, pooled)  # rows of pooled jobs cannot be matched
-    assert same_realisations({**a, "sources_json": json.dumps(["run.h5"])}, a)
+    a = _stats(params)
+    same = common_realisations(a, _stats({**params, "damping": 1.6}))
+    assert same is not None and list(same[0]) == list(same[1]) == list(range(8))
+    assert common_realisations(a, _stats({**params, "seed": 1})) is None
+    assert common_realisations(a, _stats({**params, "radius": 20.0})) is None  # other lattices, same seeds
+    assert common_realisations(a, _stats(params, samples=7)) is None  # one left out: rows unknown
+    assert common_realisations(a, _stats(params, excluded=["r00003"], samples=7)) is None
+    assert common_realisations(a, {"attrs": {"samples": 8}, "per_realisation": {"m_av": np.zeros((8, 3))}}) is None
+    pooled = _stats(params, sources=("job0.h5", "job1.h5"))
+    assert common_realisations(a, pooled) is None  # an older pooled file: which rows it holds is unknown
+    # recorded seeds: a pooled file pairs, and a subset pairs on its rows, in the first file's order
+    seeds = [lattice_seed(0, k) for k in range(8)]
+    pooled = _stats(params, sources=("job4.h5", "job0.h5"), seeds=seeds[4:] + seeds[:4])
+    rows_a, rows_b = common_realisations(a, pooled)
+    assert list(rows_a) == list(range(8)) and list(rows_b) == [4, 5, 6, 7, 0, 1, 2, 3]
+    big = _stats({**params, "samples": 20})
+    rows_a, rows_b = common_realisations(_stats({**params, "samples": 3}, seeds=seeds[5:8]), big)
+    assert list(rows_a) == [0, 1, 2] and list(rows_b) == [5, 6, 7]
+    later = _stats({**params, "first_sample": 4, "samples": 4})  # realisations 4..7 of a run split in jobs
+    assert list(common_realisations(big, later)[0]) == [4, 5, 6, 7]
+    # fewer than 2 shared, or neither file's realisations all in the other: nothing to pair
+    assert common_realisations(a, _stats({**params, "first_sample": 7, "samples": 4})) is None
+    assert common_realisations(_stats(params, seeds=seeds[:1] + [1, 2]), a) is None
+
+
+def test_compare_on_the_common_realisations(tmp_path):
+    """8 realisations against the 20 of a reference that holds them: paired, on those 8 rows."""
+    import h5py
+
+    from shrinkwarp.analysis.ensemble import peak_bootstrap
+
+    rng = np.random.default_rng(3)
+    grid = np.arange(0, 0.4001, 0.002)
+    base = np.exp(-((grid - 0.2) / 0.05) ** 2)
+    # what a lattice does to its curve: an offset along the whole grid, and a little noise
+    ref = base + 0.1 * rng.normal(size=(20, 1)) + 0.01 * rng.normal(size=(20, len(grid)))
+    params = {"radius": 15.0, "delta": 1.0, "seed": 0, "first_sample": 0, "samples": 20}
+
+    def write(path, rows, p):
+        with h5py.File(path, "w") as f:
+            f.attrs.update({"format": "shrinkwarp.stats", "format_version": 1, "complete": True, "params_json": json.dumps(p),
+                            "samples": len(rows), "sources_json": '["run.h5"]', "excluded_json": "[]"})
+            g = f.create_group("curves")
+            g["damage"] = grid
+            for name in ("m_max", "m_second", "m_av"):
+                g[name], g[name + "_err"] = rows.mean(axis=0), rows.std(axis=0, ddof=1) / np.sqrt(len(rows))
+            per = f.create_group("per_realisation")
+            per["m_av"], per["m_max"] = rows, rows
+            c = f.create_group("critical")
+            peak = peak_bootstrap(grid, rows)
+            c.attrs.update({"d_c": peak["position"], "d_c_err": peak["err"]})
+            c["boot_d_c"] = peak["boot"]
+            f.create_group("distributions")
+
+    write(tmp_path / "ref.h5", ref, params)
+    shifted = ref[:8] + 0.02  # the same 8 realisations, each curve moved up a little
+    write(tmp_path / "sub.h5", shifted, {**params, "samples": 8, "contact_outlines": "shrunk"})
+    out = compare_stats(tmp_path / "ref.h5", tmp_path / "sub.h5", n_resamples=199)
+    assert out["paired"] and out["realisations"] == (8, 8) and "m_second" not in out
+    assert out["m_av"]["p_value"] < 0.05  # a shift the pairing sees through the lattice noise
+    assert out["d_c"]["a"] == pytest.approx(peak_bootstrap(grid, ref[:8])["position"])
+    assert abs(out["d_c"]["difference"]) < 1e-9 and np.isfinite(out["d_c"]["paired_err"])  # a shift keeps the peak
+    # without the pairing (an older pooled file) the same shift is lost in the noise of 20 against 8
+    with h5py.File(tmp_path / "sub.h5", "a") as f:
+        f.attrs["sources_json"] = '["job0.h5", "job1.h5"]'
+    pooled = compare_stats(tmp_path / "ref.h5", tmp_path / "sub.h5", n_resamples=199)
+    assert not pooled["paired"] and pooled["realisations"] == (20, 8) and pooled["m_av"]["p_value"] > 0.2

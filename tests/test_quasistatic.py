@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from helpers import make_solver, quasistatic_one_failing_once, set_state
 
-from shrinkwarp.analysis.compare import same_realisations
+from shrinkwarp.analysis.compare import common_realisations
 from shrinkwarp.analysis.stats import analyze_run
 from shrinkwarp.cli import main
 from shrinkwarp.lattice import build_lattice
@@ -289,9 +289,12 @@ def test_run_file_is_read_by_the_analysis_and_pairs_with_a_dynamic_run(tmp_path)
     analysis = analyze_run(path, n_boot=20)
     assert 0 < analysis.critical.d_c < 0.5
     # the dynamic run of the same parameters holds the same lattices, so comparisons pair them
-    dyn = {"params_json": json.dumps(params.to_dict()), "samples": 3, "sources_json": '["x"]'}
-    qs = {"params_json": json.dumps(recorded), "samples": 3, "sources_json": '["y"]'}
-    assert same_realisations(qs, dyn)
+    rows = np.zeros((3, 2))
+    dyn = {"attrs": {"params_json": json.dumps(params.to_dict()), "samples": 3, "sources_json": '["x"]'},
+           "per_realisation": {"m_av": rows}}
+    qs = {"attrs": {"params_json": json.dumps(recorded), "samples": 3, "sources_json": '["y"]'},
+          "per_realisation": {"m_av": rows}}
+    assert common_realisations(qs, dyn) is not None
     # two workers give the same file contents
     path2 = run_quasistatic(params, tmp_path / "qs2.h5", workers=2, progress=False)
     with h5py.File(path) as a, h5py.File(path2) as b:

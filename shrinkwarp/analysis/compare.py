@@ -16,6 +16,13 @@ against a reference run, usually of the same realisations (the same lattices). T
 
 d_c is compared by its difference over the combined bootstrap error and, for the same
 realisations, over the error of a paired bootstrap (both ensembles resampled with the same picks).
+
+Which realisations a file holds is known from the lattice seed of each row (recorded since
+2026-12-18; for an older file analysed from one run file with nothing left out it follows from
+the run's seed, first_sample and samples). When every realisation of one file is among the
+other's (8 realisations run on the CPU against the 20 of a GPU reference, say), both are compared
+on those common realisations, paired: the curves and d_c of each side are then recomputed from
+those rows (``<M_max^2nd>`` is not stored per realisation and drops out).
 """
 
 from __future__ import annotations
@@ -25,31 +32,71 @@ import json
 import numpy as np
 from scipy.stats import permutation_test
 
-from .ensemble import peak_on_edge, peak_position
+from ..run import lattice_seed
+from .ensemble import peak_bootstrap, peak_on_edge, peak_position
 from .stats import read_stats
 
-__all__ = ["compare_stats", "curve_test", "paired_d_c", "same_realisations"]
+__all__ = ["common_realisations", "compare_stats", "curve_test", "paired_d_c", "realisation_seeds"]
 
 CURVES = ("m_max", "m_second", "m_av")
 TESTED = ("m_max", "m_av")  # the curves stored per realisation
-REALISATION_KEYS = ("radius", "delta", "seed", "first_sample", "samples")
 
 
-def same_realisations(attrs_a: dict, attrs_b: dict) -> bool:
-    """Whether two statistics files hold the same lattices in the same order (and none left out).
+def realisation_seeds(stats: dict) -> np.ndarray | None:
+    """The lattice seed of each row of a statistics file (as ``read_stats`` gives it), or None.
 
-    Only files analysed from one run file qualify: a file pooled from several jobs records the
-    number of realisations it kept, not which, so its rows cannot be matched.
+    A file written since the seeds are recorded holds them (``per_realisation/lattice_seed``);
+    for an older one analysed from a single run file with no realisation left out they follow
+    from its seed, first_sample and samples; an older pooled file does not say which rows it holds.
     """
+    per = stats["per_realisation"]
+    if "lattice_seed" in per:
+        return np.asarray(per["lattice_seed"], dtype=np.int64)
+    attrs = stats["attrs"]
     try:
-        pa, pb = json.loads(attrs_a["params_json"]), json.loads(attrs_b["params_json"])
-        if any(len(json.loads(attrs.get("sources_json", "[null]"))) != 1 for attrs in (attrs_a, attrs_b)):
-            return False
+        params = json.loads(attrs["params_json"])
+        one_source = len(json.loads(attrs.get("sources_json", "[null]"))) == 1
+        complete = not json.loads(attrs.get("excluded_json", "[]")) and int(attrs["samples"]) == int(params["samples"])
+        if not (one_source and complete):
+            return None
+        first = int(params.get("first_sample", 0))
+        return np.array([lattice_seed(int(params["seed"]), first + k) for k in range(int(params["samples"]))],
+                        dtype=np.int64)
     except (KeyError, TypeError, ValueError):
-        return False
-    if any(key not in pa or pa.get(key) != pb.get(key) for key in REALISATION_KEYS):
-        return False
-    return int(attrs_a.get("samples", -1)) == int(attrs_b.get("samples", -2)) == int(pa["samples"])
+        return None
+
+
+def common_realisations(a: dict, b: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """Rows ``(rows_a, rows_b)`` of the realisations two statistics files share, in a's order, when
+    every realisation of one of them is in the other (same radius, delta and lattice seeds) and
+    there are at least 2; otherwise None (nothing to pair)."""
+    seeds_a, seeds_b = realisation_seeds(a), realisation_seeds(b)
+    if seeds_a is None or seeds_b is None:
+        return None
+    try:
+        pa, pb = json.loads(a["attrs"]["params_json"]), json.loads(b["attrs"]["params_json"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    if any(key not in pa or float(pa[key]) != float(pb.get(key, "nan")) for key in ("radius", "delta")):
+        return None
+    where_b = {int(v): k for k, v in enumerate(seeds_b)}
+    rows_a = np.array([k for k, v in enumerate(seeds_a) if int(v) in where_b], dtype=int)
+    if len(rows_a) < 2 or len(rows_a) != min(len(seeds_a), len(seeds_b)):
+        return None
+    return rows_a, np.array([where_b[int(seeds_a[k])] for k in rows_a], dtype=int)
+
+
+def _restricted(stats: dict, rows: np.ndarray) -> dict:
+    """``stats`` with only ``rows`` of its realisations: curves and d_c recomputed from them."""
+    per = {name: np.asarray(v)[rows] for name, v in stats["per_realisation"].items()}
+    grid = stats["curves"]["damage"]
+    curves = {"damage": grid}
+    for name in TESTED:
+        curves[name] = per[name].mean(axis=0)
+        curves[name + "_err"] = per[name].std(axis=0, ddof=1) / np.sqrt(len(rows))
+    peak = peak_bootstrap(grid[: per["m_av"].shape[1]], per["m_av"])
+    return {**stats, "per_realisation": per, "curves": curves,
+            "critical": {"d_c": peak["position"], "d_c_err": peak["err"]}}
 
 
 def _paired_statistic(x, y, axis):
@@ -136,9 +183,17 @@ def compare_stats(path_a, path_b, *, n_resamples: int = 1999) -> dict:
     n = min(len(da), len(db))
     if not np.allclose(da[:n], db[:n]):
         raise ValueError("the two statistics files use different damage grids (analyze both with the same --step)")
-    paired = same_realisations(a["attrs"], b["attrs"])
-    out = {"points": n, "paired": paired}
+    rows = common_realisations(a, b)
+    paired = rows is not None
+    sizes = (len(a["per_realisation"]["m_av"]), len(b["per_realisation"]["m_av"]))
+    if paired and len(rows[0]) == sizes[0] == sizes[1]:  # the same realisations: b's rows in a's order
+        b = {**b, "per_realisation": {k: np.asarray(v)[rows[1]] for k, v in b["per_realisation"].items()}}
+    elif paired:  # one file's realisations among the other's: both on those, in a's order
+        a, b = _restricted(a, rows[0]), _restricted(b, rows[1])
+    out = {"points": n, "paired": paired, "realisations": (len(rows[0]),) * 2 if paired else sizes}
     for name in CURVES:
+        if name not in a["curves"] or name not in b["curves"]:
+            continue  # <M_max^2nd> of a subset of realisations: not stored per realisation
         ya, yb = a["curves"][name][:n], b["curves"][name][:n]
         err = np.hypot(a["curves"][name + "_err"][:n], b["curves"][name + "_err"][:n])
         ok = err > 0

@@ -18,7 +18,8 @@ import numpy as np
 
 from .fragments import FragmentHistory
 
-__all__ = ["EnsembleCurves", "ensemble_curves", "peak_position", "peak_on_edge", "CriticalDamage", "critical_damage"]
+__all__ = ["EnsembleCurves", "ensemble_curves", "peak_position", "peak_on_edge", "peak_bootstrap", "CriticalDamage",
+           "critical_damage"]
 
 CURVES = ("m_max", "m_second", "m_av", "m_av_m0", "n_fragments")
 
@@ -158,39 +159,46 @@ class CriticalDamage:
         return out
 
 
+def peak_bootstrap(grid, rows, *, n_boot: int = 200, seed: int = 0) -> dict:
+    """The peak of the mean of ``rows`` (K, G) on ``grid`` and its bootstrap over the K rows.
+
+    Returns ``position`` (NaN when the mean peaks at an end of the grid), ``err`` (the resamples'
+    standard deviation; NaN there, or for K < 2), ``on_edge``, ``boot`` (each resample's peak, at
+    the end point where it lies there) and ``boot_on_edge`` (the share of such resamples).
+    """
+    rows = np.asarray(rows, dtype=float)
+    k, nan = len(rows), float("nan")
+    on_edge = peak_on_edge(rows.mean(axis=0))
+    rng = np.random.default_rng(seed)
+    boot, edge = np.empty(n_boot), np.zeros(n_boot, bool)
+    for b in range(n_boot):
+        curve = rows[rng.integers(0, k, k)].mean(axis=0)
+        boot[b], edge[b] = peak_position(grid, curve), peak_on_edge(curve)
+    return {"position": nan if on_edge else peak_position(grid, rows.mean(axis=0)),
+            "err": float(np.std(boot, ddof=1)) if n_boot > 1 and k > 1 and not on_edge else nan,
+            "on_edge": on_edge, "boot": boot, "boot_on_edge": float(edge.mean()) if n_boot else 0.0}
+
+
 def critical_damage(histories, *, step: float = 0.002, n_boot: int = 200, seed: int = 0) -> CriticalDamage:
     """d_c(R) with a bootstrap over realisations."""
     grid = damage_grid(histories, step)
     per = _sampled(histories, grid)
-    m_av, m_second = per["m_av"], per["m_second"]
-    c_edge, s_edge = peak_on_edge(m_av.mean(axis=0)), peak_on_edge(m_second.mean(axis=0))
-    nan = float("nan")
-    d_c = nan if c_edge else peak_position(grid, m_av.mean(axis=0))
-    d_second = nan if s_edge else peak_position(grid, m_second.mean(axis=0))
-    rng = np.random.default_rng(seed)
-    k = len(histories)
-    boot_c, boot_s = np.empty(n_boot), np.empty(n_boot)
-    edge = np.zeros(n_boot, bool)
-    for b in range(n_boot):
-        pick = rng.integers(0, k, k)
-        curve = m_av[pick].mean(axis=0)
-        boot_c[b], edge[b] = peak_position(grid, curve), peak_on_edge(curve)
-        boot_s[b] = peak_position(grid, m_second[pick].mean(axis=0))
-
-    def spread(v, on_edge):
-        return float(np.std(v, ddof=1)) if n_boot > 1 and k > 1 and not on_edge else nan
-
+    m_av = per["m_av"]
+    # the same resamples for both peaks: the generator of one seed draws the same picks
+    c = peak_bootstrap(grid, m_av, n_boot=n_boot, seed=seed)
+    s = peak_bootstrap(grid, per["m_second"], n_boot=n_boot, seed=seed)
+    c_edge, s_edge, boot_c, nan = c["on_edge"], s["on_edge"], c["boot"], float("nan")
     return CriticalDamage(
-        d_c=d_c,
-        d_c_err=spread(boot_c, c_edge),
-        d_second=d_second,
-        d_second_err=spread(boot_s, s_edge),
+        d_c=c["position"],
+        d_c_err=c["err"],
+        d_second=s["position"],
+        d_second_err=s["err"],
         peak_m_av=float(m_av.mean(axis=0).max()),
         n_boot=n_boot,
         boot_d_c=boot_c,
         d_c_on_edge=c_edge,
         d_second_on_edge=s_edge,
-        boot_on_edge=float(edge.mean()) if n_boot else 0.0,
+        boot_on_edge=c["boot_on_edge"],
         boot_percentiles=tuple(float(v) for v in np.percentile(boot_c, [16, 50, 84])) if n_boot else (nan,) * 3,
-        samples=k,
+        samples=len(histories),
     )

@@ -9,7 +9,8 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
     /curves/        damage, m_max, m_second, m_av, m_av_m0, n_fragments and <name>_err
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
-    /per_realisation/  m_max, m_av: (K, G) the curve of every realisation (for bootstraps)
+    /per_realisation/  m_max, m_av: (K, G) the curve of every realisation (for bootstraps);
+                       lattice_seed: (K,) which realisation each row is (for pairing)
     /critical       attrs d_c, d_c_err, d_second, d_second_err, peak_m_av, n_boot, d_c_on_edge,
                     d_second_on_edge, boot_on_edge, boot_p16, boot_p50, boot_p84 (see
                     ``CriticalDamage``; files written before these were added lack them);
@@ -193,6 +194,9 @@ def write_stats(analysis: Analysis, path) -> Path:
         per = f.create_group("per_realisation")
         for name in ("m_max", "m_av"):
             per.create_dataset(name, data=analysis.curves.per_realisation[name], compression="gzip")
+        seeds = [real["attrs"].get("lattice_seed") for real in run.realisations]
+        if all(seed is not None for seed in seeds):  # which realisation each row is (for pairing)
+            per["lattice_seed"] = np.array(seeds, dtype=np.int64)
         c = f.create_group("critical")
         crit = analysis.critical
         for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot", "d_c_on_edge",
