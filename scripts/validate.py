@@ -54,21 +54,26 @@ def _adh(a: float) -> str:
     return f"{a:g}".replace(".", "p").replace("-", "m")
 
 
-def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, list[Case]]:
+def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None, outlines=None) -> dict[str, list[Case]]:
     """Every study's cases; names encode the parameters so that studies share reference runs.
 
     ``d_max``: every case stops there; None: at 0.4, or where ``d_max_for`` says for its adhesion.
     ``damping``: the gamma of every case (None: the package default); the damping study varies it
-    by a factor 2 either way. Names do not encode it: results of another gamma belong in another
-    OUT (the stale check refuses to mix them).
+    by a factor 2 either way. ``outlines``: the contact outlines of every case (None: the package
+    default); the outlines study runs the other one beside them. Names encode neither: results of
+    another gamma or other outlines belong in another OUT (the stale check refuses to mix them).
     """
     from shrinkwarp.params import Params
 
     out: dict[str, list[Case]] = {}
     gamma = Params().damping if damping is None else damping
+    own = Params().contact_outlines if outlines is None else outlines
+    other = {"rest": "shrunk", "shrunk": "rest"}[own]
 
     def base(a, **more):
         fixed = {} if damping is None else {"damping": damping}
+        if outlines is not None:
+            fixed["contact_outlines"] = outlines
         return {"adhesion": a, **(d_max_for(a) if d_max is None else {"d_max": d_max}), **fixed, **more}
 
     def ref(a):
@@ -134,14 +139,22 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None) -> dict[str, 
         return Case(f"a{_adh(a)}_rate1e-05_contact0", base(a, rate=REFERENCE_RATE, contact_modulus=0.0), ref(a).name)
 
     out["contact"] = [c for a in adhesions for c in (ref(a), no_contact(a))]
-    # the contact measured on the outlines of the shrunk material (scaled by 1 - eps_s) instead of
-    # the rest polygons, against the reference rate with rest outlines (Params.contact_outlines)
-    out["outlines"] = [c for a in adhesions for c in (
-        ref(a), Case(f"a{_adh(a)}_rate1e-05_shrunk", base(a, rate=REFERENCE_RATE, contact_outlines="shrunk"),
-                     ref(a).name))]
+    # the contact measured on the other outlines (Params.contact_outlines: the rest polygons, or
+    # those of the shrunk material, scaled by 1 - eps_s), against the reference rate with these
+    def other_outlines(a):
+        return Case(f"a{_adh(a)}_rate1e-05_{other}", base(a, rate=REFERENCE_RATE, contact_outlines=other),
+                    ref(a).name)
+
+    out["outlines"] = [c for a in adhesions for c in (ref(a), other_outlines(a))]
     # the limit of vanishing rate (shrinkwarp.quasistatic, CPU), against constant rate 1e-5: with
-    # the contact of broken faces (the model's), and without it against the dynamic run without it
-    out["quasistatic"] = [Case(f"a{_adh(a)}_quasistatic", base(a, quasistatic=True), ref(a).name) for a in adhesions]
+    # the contact of broken faces (the model's), and without it against the dynamic run without it.
+    # The quasi-static contact has rest outlines only: with shrunk ones its reference is the
+    # outlines study's rest case
+    def rest_ref(a):
+        return ref(a).name if own == "rest" else other_outlines(a).name
+
+    out["quasistatic"] = [Case(f"a{_adh(a)}_quasistatic", base(a, quasistatic=True, contact_outlines="rest"),
+                               rest_ref(a)) for a in adhesions]
     out["quasistatic-contact0"] = [
         Case(f"a{_adh(a)}_quasistatic_contact0", base(a, quasistatic=True, contact_modulus=0.0), no_contact(a).name)
         for a in adhesions]
@@ -367,6 +380,10 @@ def main(argv=None) -> int:
     parser.add_argument("--damping", type=float, default=None,
                         help="damping gamma of every case (default: the package default); the damping study "
                              "varies it by a factor 2")
+    parser.add_argument("--outlines", choices=("rest", "shrunk"), default=None,
+                        help="contact outlines of every case (default: the package default, shrunk); the "
+                             "outlines study runs the other beside them. The results folders made before "
+                             "shrunk became the default hold rest cases: add --outlines rest to go on with them")
     parser.add_argument("--out", type=Path, default=Path("docs/results/validation"))
     parser.add_argument("--work", type=Path, default=Path("validation_work"))
     parser.add_argument("--budget", type=float, default=None, help="start no case after this many seconds")
@@ -383,7 +400,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.damping is not None and not args.damping > 0:
         parser.error(f"--damping must be positive, got {args.damping}")
-    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping)
+    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping, args.outlines)
     unknown = [s for s in args.studies if s not in catalogue]
     if unknown:
         parser.error(f"unknown study {', '.join(unknown)}; choose from {', '.join(catalogue)}")
@@ -400,8 +417,10 @@ def main(argv=None) -> int:
     done = [c for c in cases if (args.out / f"{c.name}_stats.h5").is_file() and c.name in summary]
     stale = [(c, why) for c in done if (why := stale_reason(c, args, summary, args.out))]
     if stale:  # reusing them would pass other parameters off as these
+        hint = (" or --outlines rest (a folder from before shrunk outlines were the default)"
+                if args.outlines is None and any("contact_outlines 'rest' there" in why for _, why in stale) else "")
         parser.error(f"{args.out} holds results of other parameters: "
-                     + "; ".join(f"{c.name}: {why}" for c, why in stale) + " (use another --out)")
+                     + "; ".join(f"{c.name}: {why}" for c, why in stale) + f" (use another --out{hint})")
     args.out.mkdir(parents=True, exist_ok=True)
     args.work.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

@@ -39,8 +39,8 @@ FLAGS = {
     "--c-dt": ("c_dt", float, "safety factor of the automatic time step"),
     "--damping": ("damping", float, "damping gamma"),
     "--contact-modulus": ("contact_modulus", float, "contact modulus E_c"),
-    "--contact-outlines": ("contact_outlines", str, ("rest (default) or shrunk: the polygons whose overlap the "
-                                                     "contact measures (shrunk: scaled by 1 - eps_s)")),
+    "--contact-outlines": ("contact_outlines", str, ("shrunk (default) or rest: the polygons whose overlap the "
+                                                     "contact measures (shrunk: rest outlines scaled by 1 - eps_s)")),
     "--d-max": ("d_max", float, "stop a realisation at this damage"),
     "--eps-max": ("eps_max", float, "stop a realisation at this shrinkage strain"),
     "--snapshot-damages": ("snapshot_damages", "floats", "comma-separated damages at which to save the state"),
@@ -113,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Event-driven quasi-static fracture (shrinkwarp.quasistatic): the linear elastic equilibrium "
         "is solved after every break; a beam that meets the breaking rule at the current shrinkage breaks (the "
         "most loaded first), otherwise the shrinkage rises to the next break; the faces of broken beams repel where "
-        "they press on each other (--contact-modulus, as in the dynamic model). No inertia, damping or time: the "
+        "they press on each other (--contact-modulus, as in the dynamic model, but measured on the cells' rest "
+        "outlines: the dynamic default measures it on the shrunk ones). No inertia, damping or time: the "
         "limit of vanishing loading rate, as a reference for the dynamic runs. Writes a run file (mode "
         "'quasistatic') that every analysis reads unchanged.",
     )
@@ -308,7 +309,8 @@ def _cmd_percolate(args) -> int:
 def _cmd_quasistatic(args) -> int:
     from .quasistatic import run_quasistatic
 
-    params = Params(**_flag_values(args, QUASISTATIC_FLAGS))
+    # its contact has the rest outlines only (shrinkwarp.quasistatic), the dynamic default is shrunk
+    params = Params(**_flag_values(args, QUASISTATIC_FLAGS), contact_outlines="rest")
     workers = None if args.workers is None else _number(args.workers, "workers", int, "an integer >= 1",
                                                          lambda v: v >= 1)
     _check_output(args.output)

@@ -64,13 +64,14 @@ class Params:
             and keeps crack growth inertial, as in the paper; at R = 60 heavier damping (1.6) makes
             the results depend on the loading rate (docs/validation.md).
         contact_modulus: E_c of the overlap repulsion E_c A_ov / l0.
-        contact_outlines: The polygons whose overlap the contact measures: "rest" (the cells'
-            rest outlines throughout the run, as every earlier run had them; the default while
-            the R = 60 validation of the other is pending) or "shrunk" (scaled by 1 - eps_s about their
-            centroids, the outlines of the shrunk material: the faces of a broken beam touch when
-            the cells are at its natural length l(t), not at l0). With "rest" a beam that breaks
-            in tension once eps_s > eps_th / (1 + eps_th) is replaced at once by a push of about
-            D_b l0 (eps_s - eps): docs/validation.md, "Contact outlines".
+        contact_outlines: The polygons whose overlap the contact measures: "shrunk" (the default:
+            the rest outlines scaled by 1 - eps_s about their centroids, the outlines of the shrunk
+            material, so the faces of a broken beam touch when the cells are at its natural length
+            l(t)) or "rest" (the cells' rest outlines throughout the run: the earlier default, and
+            what every file without this field ran with). With "rest" a beam that breaks in tension once
+            eps_s > eps_th / (1 + eps_th) is replaced at once by a push of about D_b l0 (eps_s - eps),
+            and pieces that the paper calls "independent of each other" press on their neighbours:
+            docs/validation.md, "Contact outlines".
         d_max: A realisation stops when its damage reaches this value.
         eps_max: ... or when its shrinkage strain reaches this value.
         snapshot_damages: Damage values at which the state of every realisation is saved.
@@ -98,7 +99,7 @@ class Params:
     c_dt: float = 0.1
     damping: float = 0.1
     contact_modulus: float = 1.0
-    contact_outlines: str = "rest"
+    contact_outlines: str = "shrunk"
     d_max: float = 0.4
     eps_max: float = 0.3
     snapshot_damages: tuple[float, ...] = field(default=(0.1, 0.2))

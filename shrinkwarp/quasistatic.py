@@ -532,9 +532,11 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
     if params.compression_breaks or not params.breaking:
         raise ValueError("the quasi-static solver breaks beams by stretching and bending only: "
                          "compression_breaks and breaking=False are not supported")
-    if params.contact_outlines != "rest":
+    if params.contact_outlines != "rest" and params.contact_modulus > 0:
+        # without contact the outlines play no part; with it, refusing beats silently ignoring them
         raise ValueError("the quasi-static solver's contact uses the rest outlines only (its linear face "
-                         "model has no offset for shrunk ones yet): contact_outlines='rest'")
+                         "model has no offset for shrunk ones yet): pass contact_outlines='rest' "
+                         "(--contact-outlines rest), or contact_modulus=0 for no contact")
     _check_eps_max(params.eps_max)  # before any lattice is built or worker started
     start = time.perf_counter()
     lattices, seeds, _ = build_lattices(params, with_omega=False)

@@ -8,7 +8,8 @@ from helpers import beam_vectors, make_solver, set_state, strain_at
 
 
 def _contact_setup(device, precision, push):
-    solver = make_solver(3.0, device=device, precision=precision)
+    # the rest polygons of the reference (shrunk ones: test_shrunk_outlines_match_reference)
+    solver = make_solver(3.0, device=device, precision=precision, contact_outlines="rest")
     m = solver.model
     cells, centroid, r0, l0, _ = beam_vectors(solver)
     n, nb = m.num_cells, len(cells)

@@ -95,7 +95,10 @@ def _opening_tests(solver):
 
 
 def _step_contacts(device, precision, state):
-    solver = make_solver(6.0, device=device, precision=precision)
+    # rest outlines: _full_list runs after the step, whose counters moved the outlines' shrinkage
+    # on. The shrunk outlines lie inside the rest ones (a convex polygon scaled about its centroid
+    # by 1 - eps_s < 1), so a pair that the test clears for rest outlines cannot touch with them.
+    solver = make_solver(6.0, device=device, precision=precision, contact_outlines="rest")
     _all_broken(solver)
     _random_state(solver, **STATES[state])
     solver.step()  # the step's list: beam_pass -> contact_forces at the predicted state pos_pred[0]
@@ -149,7 +152,7 @@ def test_contact_forces_covers_every_segment_with_any_thread_count(threads):
 @pytest.mark.parametrize("radius", [1.0, 2.0])
 def test_small_lattices(device, radius):
     """Fewer beams than NSLOTS (segments of one entry, most of them empty)."""
-    solver = make_solver(radius, device=device, precision="float64")
+    solver = make_solver(radius, device=device, precision="float64", contact_outlines="rest")  # as above
     m = solver.model
     assert 0 < m.num_beams < 2 * NSLOTS
     assert solver.contact_beams.shape[0] == NSLOTS * contact_list_capacity(m.num_beams)

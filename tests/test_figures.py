@@ -288,23 +288,29 @@ def test_figure_functions_take_loaded_data(drawn, campaign):
 @pytest.mark.filterwarnings("ignore:Data has no positive values")
 def test_a_job_file_from_before_contact_outlines_pools_with_a_new_one(tmp_path):
     """A run file written before Params.contact_outlines existed (no such key in params_json) ran
-    with the rest outlines: it pools with a new job of the same grid point, in the analysis and
-    in make_figures, instead of "differs from None"."""
+    with the rest outlines: it pools with a new job of the same grid point (rest outlines), in the
+    analysis and in make_figures, instead of "differs from None"; not with one of the shrunk
+    outlines, the default now."""
     import json
 
     import h5py
 
     from shrinkwarp.analysis.load import load_runs
+    from shrinkwarp.io import RunFileError
 
     a, b = tmp_path / "a.h5", tmp_path / "b.h5"
-    for path, first in ((a, 0), (b, 1)):
+    shrunk = tmp_path / "c.h5"
+    for path, first, outlines in ((a, 0, "rest"), (b, 1, "rest"), (shrunk, 2, "shrunk")):
         assert cli.main(["run", "--radius", "4", "--samples", "1", "--first-sample", str(first), "--rate", "1e-3",
-                         "--d-max", "0.2", "--snapshot-damages", "", "--quiet", "-o", str(path)]) == 0
+                         "--d-max", "0.2", "--snapshot-damages", "", "--contact-outlines", outlines, "--quiet",
+                         "-o", str(path)]) == 0
     with h5py.File(a, "r+") as f:
         params = json.loads(f.attrs["params_json"])
         del params["contact_outlines"]
         f.attrs["params_json"] = json.dumps(params)
     pooled = load_runs([a, b])
     assert len(pooled.realisations) == 2 and pooled.params["contact_outlines"] == "rest"
+    with pytest.raises(RunFileError, match="contact_outlines"):
+        load_runs([a, shrunk])
     rc, out, err = make_figures([a, b, "-o", tmp_path / "figs", "--only", "5"])
     assert rc == 0, err

@@ -60,9 +60,11 @@ def test_beam_forces_conserve_momentum():
 
 
 @pytest.mark.parametrize("precision, tol", [("float32", 2e-4), ("float64", 1e-10)])
-def test_force_field_matches_numpy_reference(device, precision, tol):
+@pytest.mark.parametrize("outlines", ["shrunk", "rest"])
+def test_force_field_matches_numpy_reference(device, precision, tol, outlines):
     """Whole force field, with bending, substrate, damping and contacts of broken beams."""
-    solver = make_solver(4.0, device=device, precision=precision, damping=0.3, adhesion=0.1, rate=1e-3)
+    solver = make_solver(4.0, device=device, precision=precision, damping=0.3, adhesion=0.1, rate=1e-3,
+                         contact_outlines=outlines)
     m = solver.model
     cells, centroid, r0, l0, width = beam_vectors(solver)
     rng = np.random.default_rng(3)
@@ -97,6 +99,8 @@ def test_force_field_matches_numpy_reference(device, precision, tol):
         strain=strain_at(solver, load_step + 1),
         substrate_stiffness=m.samples[0].substrate_stiffness,
         damping=0.3,
+        # the contact's outlines shrink with the strain of the same forces
+        outline_size=1 - strain_at(solver, load_step + 1) if outlines == "shrunk" else 1.0,
     )
     contact_cells = np.unique(cells[broken][::2])
     assert np.abs(ref_force[contact_cells]).max() > 1e-3

@@ -212,7 +212,8 @@ def test_equilibrium_balances_the_forces_of_the_dynamic_solver(contact):
     are the linearisation's, which grows like eps relative to the beam loads (measured: 0.06,
     0.015, 0.003 of eps at 0.4, 0.1, 0.02 of the final strain), so the check is made at 0.02.
     """
-    solver = make_solver(6.0, rate=1e-4, damping=0.0, precision="float64", delta=1.0, contact_modulus=contact)
+    solver = make_solver(6.0, rate=1e-4, damping=0.0, precision="float64", delta=1.0, contact_modulus=contact,
+                         contact_outlines="rest")  # the quasi-static contact's outlines
     lat, info = solver.model.lattices[0], solver.model.samples[0]
 
     def state(contact_modulus):
@@ -271,13 +272,13 @@ def test_bad_input_is_refused(lattice):
     with pytest.raises(ValueError, match="refactor_every"):
         quasistatic_breaks(lattice, 0.1, eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.4, refactor_every=2.5)
     for bad in (Params(radius=5.0, compression_breaks=True), Params(radius=5.0, breaking=False),
-                Params(radius=5.0, eps_max=0.7)):
+                Params(radius=5.0, eps_max=0.7, contact_outlines="rest")):  # refused for eps_max alone
         with pytest.raises(ValueError, match="quasi-static solver"):
             run_quasistatic(bad, "unused.h5", progress=False)
 
 
 def test_run_file_is_read_by_the_analysis_and_pairs_with_a_dynamic_run(tmp_path):
-    params = Params(radius=6.0, samples=3, adhesion=0.5, d_max=0.5)
+    params = Params(radius=6.0, samples=3, adhesion=0.5, d_max=0.5, contact_outlines="rest")
     path = run_quasistatic(params, tmp_path / "qs.h5", workers=1, progress=False)
     with h5py.File(path) as f:
         assert f.attrs["mode"] == "quasistatic" and bool(f.attrs["complete"])
@@ -315,7 +316,7 @@ def test_cli(tmp_path, capsys):
 def test_an_interrupted_run_resumes_from_its_finished_realisations(tmp_path, monkeypatch):
     import shrinkwarp.quasistatic as qs
 
-    params = Params(radius=5.0, samples=3, adhesion=0.5, d_max=0.3)
+    params = Params(radius=5.0, samples=3, adhesion=0.5, d_max=0.3, contact_outlines="rest")
     output = tmp_path / "qs.h5"
     real_one, calls = qs._one, []
 
@@ -331,7 +332,7 @@ def test_an_interrupted_run_resumes_from_its_finished_realisations(tmp_path, mon
     assert not output.exists() and sorted(p.name for p in qs.parts_path(output).iterdir()) == ["00000.npz"]
     # other parameters do not reuse it
     with pytest.raises(ValueError, match="other parameters"):
-        run_quasistatic(Params(radius=5.0, samples=3, adhesion=0.6, d_max=0.3), output, workers=1, progress=False)
+        run_quasistatic(Params(radius=5.0, samples=3, adhesion=0.6, d_max=0.3, contact_outlines="rest"), output, workers=1, progress=False)
     calls.clear()
     monkeypatch.setattr(qs, "_one", lambda *args: calls.append(args) or real_one(*args))
     run_quasistatic(params, output, workers=1, progress=False)
@@ -348,7 +349,7 @@ def test_an_interrupted_run_resumes_from_its_finished_realisations(tmp_path, mon
 def test_a_failed_worker_keeps_what_the_others_finished(tmp_path, monkeypatch):
     import shrinkwarp.quasistatic as qs
 
-    params = Params(radius=5.0, samples=4, adhesion=0.5, d_max=0.3)
+    params = Params(radius=5.0, samples=4, adhesion=0.5, d_max=0.3, contact_outlines="rest")
     output = tmp_path / "qs.h5"
     monkeypatch.setenv("SW_TEST_FAIL_FLAG", str(tmp_path / "failed"))
     calls = tmp_path / "calls.txt"
@@ -401,7 +402,11 @@ def test_a_part_is_written_under_its_writers_temporary_name(tmp_path, monkeypatc
 
 
 def test_shrunk_contact_outlines_are_refused(tmp_path):
-    """The quasi-static contact has rest outlines only: a request for shrunk ones is an error,
-    not a run that silently ignores it."""
+    """The quasi-static contact has rest outlines only: a request for shrunk ones (the package
+    default) is an error, not a run that silently ignores it; without contact they play no part."""
+    assert Params().contact_outlines == "shrunk"
     with pytest.raises(ValueError, match="rest outlines only"):
-        run_quasistatic(Params(radius=5.0, samples=1, contact_outlines="shrunk"), tmp_path / "q.h5", progress=False)
+        run_quasistatic(Params(radius=5.0, samples=1), tmp_path / "q.h5", progress=False)
+    run_quasistatic(Params(radius=5.0, samples=1, contact_modulus=0.0, d_max=0.05), tmp_path / "q0.h5",
+                    progress=False)
+    assert (tmp_path / "q0.h5").is_file()

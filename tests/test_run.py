@@ -265,7 +265,8 @@ def test_a_file_from_before_a_parameter_existed_means_its_old_behaviour():
     from shrinkwarp.params import ADDED_FIELDS, saved_params
 
     old = {k: v for k, v in json.loads(json.dumps(Params().to_dict())).items() if k not in ADDED_FIELDS}
-    assert Params().differences(old) == {}
-    assert Params(contact_outlines="shrunk").differences(old) == {"contact_outlines": ("rest", "shrunk")}
+    assert Params(contact_outlines="rest").differences(old) == {}
+    # the default changed to shrunk outlines: an old file is not a run of the new default
+    assert Params().differences(old) == {"contact_outlines": ("rest", "shrunk")}
     assert Params(**saved_params(old)).contact_outlines == "rest"
     assert Params(contact_outlines="rest").differences({**old, "contact_outlines": "shrunk"}) != {}

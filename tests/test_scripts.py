@@ -98,6 +98,17 @@ def test_validation_catalogue_damage_ranges_and_shared_references():
     assert default["a0p08_rate1e-05_damp0p05"].reference == "a0p08_rate1e-05"
     assert default["a0p08_rate1e-05_damp0p4"].reference == "a0p08_rate1e-05_damp0p2"
     assert "a0p08_rate1e-05_damp0p1" not in default and len(default) == 7
+    # contact outlines: the package default (shrunk) unless --outlines pins them; the outlines study
+    # runs the other one, and the quasi-static case (rest outlines only) is compared with a rest case
+    for outlines, other in ((None, "rest"), ("shrunk", "rest"), ("rest", "shrunk")):
+        cat = run((0.08,), None, None, outlines)
+        cases = {c.name: c for c in cat["outlines"] + cat["quasistatic"]}
+        variant = cases[f"a0p08_rate1e-05_{other}"]
+        assert variant.overrides["contact_outlines"] == other and variant.reference == "a0p08_rate1e-05"
+        assert cases["a0p08_rate1e-05"].overrides.get("contact_outlines") == outlines
+        qs = cases["a0p08_quasistatic"]
+        assert qs.overrides["contact_outlines"] == "rest"
+        assert qs.reference == ("a0p08_rate1e-05" if outlines == "rest" else "a0p08_rate1e-05_rest")
 
 
 def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
@@ -133,6 +144,17 @@ def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3"])
     assert info.value.code == 2 and "rate 2e-05 there, 1e-05 here" in capsys.readouterr().err
+    # a folder made with rest outlines (lines without the field, from before it existed): refused
+    # under the shrunk default, with the flag that goes on with it named; accepted with that flag
+    old = {k: v for k, v in made.items() if k != "contact_outlines"}
+    write_stats_file(old)
+    (tmp_path / "out" / "summary.jsonl").write_text(json.dumps({**row, "params": old}) + "\n")
+    with pytest.raises(SystemExit) as info:
+        main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3"])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and "contact_outlines 'rest' there, 'shrunk' here" in err and "--outlines rest" in err
+    assert main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3", "--outlines", "rest"]) == 0
+    (tmp_path / "out" / "summary.jsonl").write_text(json.dumps(row) + "\n")
     write_stats_file(made)
     with pytest.raises(SystemExit) as info:
         main(argv[:-1] + ["*nothing*"])

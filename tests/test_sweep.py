@@ -279,8 +279,8 @@ def test_paper_campaign_damage_ranges():
     path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
     # weak adhesion to 0.4 too: at R = 30, 1e-3 peaks at d = 0.28 (docs/validation.md)
     expected = {0.001: 0.4, 0.0016: 0.4, 0.008: 0.4, 0.02: 0.4, 0.08: 0.4, 0.3: 0.8, 1.0: 0.8, 5.0: 0.8}
-    strain = {0.001: 0.037, 0.0016: 0.037, 0.008: 0.037, 0.02: 0.037, 0.08: 0.026, 0.3: 0.026, 1.0: 0.026,
-              5.0: 0.014}  # the measured final shrinkage of the K = 20 validation ensembles
+    # shrunk contact outlines: weak adhesion ran to eps_max at R = 15, the middle needs 1.34x rest
+    strain = {0.001: 0.3, 0.0016: 0.3, 0.008: 0.3, 0.02: 0.3, 0.08: 0.035, 0.3: 0.035, 1.0: 0.035, 5.0: 0.014}
     jobs = expand_jobs(load_campaign(path), root=path.parent)
     assert all(j.params.d_max == expected[j.params.adhesion] for j in jobs)
     assert {j.params.adhesion for j in jobs} == set(expected)
