@@ -230,6 +230,11 @@ def _stem(runs) -> str:
     return bases.pop() if len(bases) == 1 else names[0] + f"_and_{len(names) - 1}_more"
 
 
+# parameters that every simulated grid point of one set of figures must share
+SHARED_PHYSICS = ("delta", "eps_th", "theta_th", "rate", "hold_steps", "preload", "dt", "c_dt", "damping",
+                  "contact_modulus", "contact_outlines", "compression_breaks", "breaking", "precision")
+
+
 def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_damages, log=print) -> dict:
     """{(mode, R, adhesion): Point}, analysing the grid points whose statistics are missing."""
     from shrinkwarp.analysis.stats import analyze_run, read_stats, write_stats
@@ -247,6 +252,22 @@ def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_da
                              + ("" if point[2] is None else f", adhesion {point[2]:g}")
                              + f": they differ in {', '.join(differ)}; pass the files of one")
         owner[point] = system
+    # the figures set points of other sizes and adhesions side by side: the rest of the physics must
+    # be one (the campaign's overrides vary only the stopping damage and strain)
+    shared = {}
+    for system in owner.values():
+        mode, params = json.loads(system)
+        if mode != "simulation":
+            continue
+        physics = {k: params.get(k) for k in SHARED_PHYSICS}
+        if shared and physics != shared["physics"]:
+            first, other = shared["physics"], shared["params"]
+            differ = ", ".join(f"{k} ({first[k]!r} and {physics[k]!r})" for k in SHARED_PHYSICS if physics[k] != first[k])
+            raise InputError(f"the grid points differ in {differ} (R = {other.get('radius')}, adhesion "
+                             f"{other.get('adhesion')} and R = {params.get('radius')}, adhesion {params.get('adhesion')}); "
+                             "the figures compare sizes and adhesions of one model: pass the files of one")
+        shared.setdefault("physics", physics)
+        shared.setdefault("params", params)
     points = {}
     for system, group in systems.items():
         runs = sorted(group["run"], key=lambda r: int(r.params.get("first_sample", 0)))

@@ -26,8 +26,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 REFERENCE_RATE = 1e-5  # the slowest constant rate: the reference of the rate and protocol studies
-# Weak adhesion needs about 4x the shrinkage of D_s/<D_b> = 0.08 to reach d = 0.4 (R = 15: strain
-# 0.11 against 0.03) while its d_c is small; its cases stop at d = 0.3 to halve their cost.
+# Weak adhesion needs about 4x the shrinkage of D_s/<D_b> = 0.08 to reach d = 0.4 with rest contact
+# outlines (R = 15: strain 0.11 against 0.03) while its d_c is small; its cases stop at d = 0.3 to
+# halve their cost. With shrunk outlines (the default) R = 15 reaches only d = 0.18-0.24 by the
+# shrinkage limit eps_max = 0.3, which then bounds the cost (2.9x the rest case's steps there).
 WEAK_ADHESION, WEAK_D_MAX = 2e-3, 0.3
 # Strong adhesion reaches d = 0.4 at a third of that shrinkage, but its transition lies near bond
 # percolation (d_c = 0.66 on this lattice): its cases go on to d = 0.8 (R = 10 and 15: strain 0.014).
@@ -217,6 +219,25 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
         if row.get("solver_version") != SOLVER_VERSION:
             differ["solver_version"] = (row.get("solver_version"), SOLVER_VERSION)
     return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in differ.items()) or None
+
+
+def folder_mismatch(summary: dict, outlines: str, damping: float) -> list[str]:
+    """What the cases of a results folder (its ``summary``) ran with, where it is not this
+    invocation's contact outlines or damping: the settings that every case of a folder shares
+    (names do not encode them), apart from the cases that vary them (``*_rest``, ``*_shrunk`` and
+    the quasi-static ones, of rest outlines; ``*_damp*``). A new case added to a folder of other
+    settings would be compared with references it does not share them with."""
+    from shrinkwarp.params import saved_params
+
+    out = []
+    for name, row in summary.items():
+        params = saved_params(row.get("params", {}))
+        if not (name.endswith(("_rest", "_shrunk")) or "_quasistatic" in name):
+            if params.get("contact_outlines") != outlines:
+                out.append(f"{name}: contact_outlines {params.get('contact_outlines')!r}")
+        if "_damp" not in name and params.get("damping") != damping:
+            out.append(f"{name}: damping {params.get('damping')!r}")
+    return out
 
 
 def _finished_raw(raw: Path, params) -> bool:
@@ -412,6 +433,17 @@ def main(argv=None) -> int:
         if not cases:
             parser.error(f"no case of {', '.join(args.studies) or 'the studies named'} matches --cases {args.cases!r}")
     summary = _read_summary(args.out)
+    from shrinkwarp.params import Params
+
+    defaults = Params()
+    own = (defaults.contact_outlines if args.outlines is None else args.outlines,
+           defaults.damping if args.damping is None else args.damping)
+    if other := folder_mismatch(summary, *own):
+        hint = (" or --outlines rest (a folder from before shrunk outlines were the default)"
+                if args.outlines is None and any("contact_outlines 'rest'" in why for why in other) else "")
+        parser.error(f"{args.out} holds cases of other settings than contact_outlines {own[0]!r}, damping "
+                     f"{own[1]!r}: " + "; ".join(other[:4]) + (f" (and {len(other) - 4} more)" if len(other) > 4 else "")
+                     + f"; new cases would be compared with them (use another --out{hint}, or --damping)")
     # done: the statistics file and the summary line written after it (a process killed between
     # the two left a file without a line: that case runs again, not "results of other parameters")
     done = [c for c in cases if (args.out / f"{c.name}_stats.h5").is_file() and c.name in summary]

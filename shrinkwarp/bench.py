@@ -203,6 +203,8 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "radius": radius,
         "samples": samples,
         "precision": precision,
+        # the cracked phase's contact work depends on them (files without the key: rest outlines)
+        "contact_outlines": params.contact_outlines,
         "cells": model.num_cells,
         "beams": model.num_beams,
         "lattice_seconds": lattice_time,

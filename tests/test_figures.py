@@ -314,3 +314,9 @@ def test_a_job_file_from_before_contact_outlines_pools_with_a_new_one(tmp_path):
         load_runs([a, shrunk])
     rc, out, err = make_figures([a, b, "-o", tmp_path / "figs", "--only", "5"])
     assert rc == 0, err
+    # a grid point of another size with the other outlines: not set beside them in one figure
+    other = tmp_path / "d.h5"
+    assert cli.main(["run", "--radius", "5", "--samples", "1", "--rate", "1e-3", "--d-max", "0.2",
+                     "--snapshot-damages", "", "--quiet", "-o", str(other)]) == 0
+    rc, out, err = make_figures([a, b, other, "-o", tmp_path / "figs2", "--only", "5"])
+    assert rc != 0 and "contact_outlines ('rest' and 'shrunk')" in err

@@ -28,6 +28,7 @@ def test_bench_script(capsys, monkeypatch, tmp_path):
     # a register cap is recorded as asked, and as not applied: it is a CUDA option
     assert result["contact_forces_max_registers"] == 64 and result["step_cells_max_registers"] is None
     assert result["register_caps_applied"] is False
+    assert result["contact_outlines"] == "shrunk"  # the package default, recorded
 
 
 def test_bench_refuses_bad_register_caps(capsys):
@@ -152,7 +153,7 @@ def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3"])
     err = capsys.readouterr().err
-    assert info.value.code == 2 and "contact_outlines 'rest' there, 'shrunk' here" in err and "--outlines rest" in err
+    assert info.value.code == 2 and "a0p08_rate1e-05: contact_outlines 'rest'" in err and "--outlines rest" in err
     assert main(argv[:-2] + ["--cases", "a0p08_rate1e-05", "--d-max", "0.3", "--outlines", "rest"]) == 0
     (tmp_path / "out" / "summary.jsonl").write_text(json.dumps(row) + "\n")
     write_stats_file(made)
@@ -161,6 +162,36 @@ def test_validation_refuses_results_of_other_parameters(tmp_path, capsys):
     assert info.value.code == 2 and "matches --cases" in capsys.readouterr().err
     # WORK stays, empty: another process started in the same directory may be writing there
     assert (tmp_path / "work").is_dir() and not any((tmp_path / "work").iterdir())
+
+
+def test_validation_refuses_new_cases_in_a_folder_of_other_outlines_or_damping(tmp_path, capsys):
+    """Names encode neither the contact outlines nor gamma: a new case added to a folder whose
+    cases ran with others would be compared with references it does not share them with."""
+    import pytest
+
+    from shrinkwarp.params import Params
+
+    main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
+    out = tmp_path / "out"
+    out.mkdir()
+    old = {k: v for k, v in Params(radius=15, samples=8, snapshot_damages=()).to_dict().items()
+           if k != "contact_outlines"}  # a rest reference, from before the field existed
+    rows = [{"case": "a0p08_rate1e-05", "params": old},
+            {"case": "a0p08_rate1e-05_shrunk", "params": {**old, "contact_outlines": "shrunk"}},
+            {"case": "a0p08_quasistatic", "params": {**old, "contact_outlines": "rest"}},
+            {"case": "a0p08_rate1e-05_damp0p2", "params": {**old, "damping": 0.2}}]
+    (out / "summary.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    argv = ["rate", "--radius", "15", "--samples", "8", "--device", "cpu", "--adhesions", "0.08", "--out", str(out),
+            "--work", str(tmp_path / "work"), "--cases", "a0p08_rate2e-05", "--budget", "0"]
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # the error, after the usage
+    assert info.value.code == 2 and "a0p08_rate1e-05: contact_outlines 'rest'" in err and "--outlines rest" in err
+    assert "_shrunk:" not in err and "quasistatic" not in err and "damp0p2: damping" not in err  # the cases that vary them
+    assert main(argv + ["--outlines", "rest"]) == 0
+    with pytest.raises(SystemExit) as info:
+        main(argv + ["--outlines", "rest", "--damping", "0.4"])
+    assert info.value.code == 2 and "a0p08_rate1e-05: damping 0.1" in capsys.readouterr().err
 
 
 def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):

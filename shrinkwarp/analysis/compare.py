@@ -94,7 +94,7 @@ def _restricted(stats: dict, rows: np.ndarray) -> dict:
     for name in TESTED:
         curves[name] = per[name].mean(axis=0)
         curves[name + "_err"] = per[name].std(axis=0, ddof=1) / np.sqrt(len(rows))
-    peak = peak_bootstrap(grid[: per["m_av"].shape[1]], per["m_av"])
+    peak = peak_bootstrap(grid[: per["m_av"].shape[1]], per["m_av"], n_boot=int(stats["critical"].get("n_boot", 200)))
     return {**stats, "per_realisation": per, "curves": curves,
             "critical": {"d_c": peak["position"], "d_c_err": peak["err"]}}
 
