@@ -520,9 +520,20 @@ def _cmd_sweep(args) -> int:
 
 def _to_do(job) -> str:
     """A dry run's word for an unfinished job: whether it starts afresh or resumes a checkpoint."""
-    from .run import checkpoint_path
+    from .io import RunFileError
+    from .run import checkpoint_differences, checkpoint_path, describe_differences
 
-    return "to resume from its checkpoint" if checkpoint_path(job.path).is_file() else "to run"
+    ckpt = checkpoint_path(job.path)
+    if not ckpt.is_file():
+        return "to run"
+    try:
+        diff = checkpoint_differences(ckpt, job.params)
+    except RunFileError as err:
+        return f"its checkpoint will not resume: {err}"
+    if diff:  # the run would refuse it: say so now, before a worker finds out
+        return (f"its checkpoint will not resume, made with other parameters ({describe_differences(diff)}): "
+                "remove it to run afresh")
+    return "to resume from its checkpoint"
 
 
 def _device_kind(device: str) -> str:

@@ -198,17 +198,32 @@ def load_checkpoint(path, params: Params) -> tuple[dict, float]:
     """State arrays and elapsed wall time of a checkpoint; its parameters must equal ``params``
     (except the device and the chunk length, which do not change the physics), and its solver
     version ``DYNAMIC_SOLVER_VERSION``."""
-    import json
-
     from .io import RunFileError
 
     with _checkpoint_file(path) as f:
-        # a job retried on another worker may run on another GPU, with other chunks: same physics
-        diff = params.differences(json.loads(f.attrs["params_json"]), solver_version=f.attrs.get("solver_version"))
+        diff = _differences(f, params)
         if diff:
-            listed = ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in diff.items())
-            raise RunFileError(f"{path}: the checkpoint was made with other parameters ({listed})")
+            raise RunFileError(f"{path}: the checkpoint was made with other parameters ({describe_differences(diff)})")
         return {name: f[name][()] for name in f}, float(f.attrs["wall_time"])
+
+
+def _differences(f, params: Params) -> dict:
+    import json
+
+    # a job retried on another worker may run on another GPU, with other chunks: same physics
+    return params.differences(json.loads(f.attrs["params_json"]), solver_version=f.attrs.get("solver_version"))
+
+
+def checkpoint_differences(path, params: Params) -> dict:
+    """What keeps the checkpoint at ``path`` from resuming a run with ``params``: the parameters
+    (and solver version) in which it differs, {name: (checkpoint's, these)}; empty if it resumes."""
+    with _checkpoint_file(path) as f:
+        return _differences(f, params)
+
+
+def describe_differences(diff: dict) -> str:
+    """``checkpoint_differences`` in words: 'name A there, B here, ...'."""
+    return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in diff.items())
 
 
 def checkpoint_params(path) -> dict:

@@ -1,6 +1,7 @@
 """Sweeps on a 2-worker dask LocalCluster: completion, a worker killed mid-job, reruns that do no work."""
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -8,10 +9,11 @@ import threading
 import time
 import warnings
 
+import h5py
 import numpy as np
 import pytest
 
-from shrinkwarp.params import ParameterError
+from shrinkwarp.params import DYNAMIC_SOLVER_VERSION, ParameterError
 from shrinkwarp.run import checkpoint_path, run_ensemble
 from shrinkwarp.sweep import expand_jobs, load_campaign, local_cluster, run_sweep
 from test_run import _datasets
@@ -173,15 +175,30 @@ def test_dry_run_estimates_time(campaign, capsys):
     assert len(out) == 5 and out[-1].startswith("4 jobs, 4 to run") and "h of one worker" in out[-1]
     assert all("cell-steps" in line and "[to run]" in line for line in out[:4])
     assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "fast"]) == 2
-    # a job with a checkpoint (an interrupted piece of a campaign) is said to resume
+    # a job with a checkpoint (an interrupted piece of a campaign) is said to resume, if it will
     job = expand_jobs(load_campaign(campaign), root=campaign.parent)[1]
     job.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def checkpoint(**changed):
+        with h5py.File(checkpoint_path(job.path), "w") as f:
+            f.attrs["format"] = "shrinkwarp.checkpoint"
+            f.attrs["solver_version"] = DYNAMIC_SOLVER_VERSION
+            f.attrs["params_json"] = json.dumps({**job.params.to_dict(), **changed})
+
+    def second_line():
+        capsys.readouterr()
+        assert cli.main(["sweep", str(campaign), "--dry-run"]) == 0
+        out = capsys.readouterr().out.splitlines()
+        assert out[1].startswith(job.name) and out[0].endswith("[to run]") and out[-1].startswith("4 jobs, 4 to run")
+        return out[1]
+
+    checkpoint(device="cuda:3")  # another device resumes it (same physics)
+    assert second_line().endswith("[to resume from its checkpoint]")
+    checkpoint(contact_outlines="rest")  # made before shrunk outlines were the default: refused
+    assert second_line().endswith("[its checkpoint will not resume, made with other parameters "
+                                  "(contact_outlines 'rest' there, 'shrunk' here): remove it to run afresh]")
     checkpoint_path(job.path).write_text("")
-    capsys.readouterr()
-    assert cli.main(["sweep", str(campaign), "--dry-run"]) == 0
-    out = capsys.readouterr().out.splitlines()
-    assert out[1].startswith(job.name) and out[1].endswith("[to resume from its checkpoint]")
-    assert out[0].endswith("[to run]") and out[-1].startswith("4 jobs, 4 to run")
+    assert "its checkpoint will not resume" in second_line() and "not a readable checkpoint" in second_line()
 
 
 def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
