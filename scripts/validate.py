@@ -193,6 +193,8 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
     """For a case done in OUT (its statistics file and its line of ``summary``): the parameters
     (other than the device and the chunk length) in which its line, or the statistics file
     itself (``out`` given), differs from what this invocation would run; None if none."""
+    from shrinkwarp.params import describe_differences
+
     row = summary.get(case.name)
     if row is None:
         return "no line in summary.jsonl"
@@ -218,7 +220,7 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
 
         if row.get("solver_version") != SOLVER_VERSION:
             differ["solver_version"] = (row.get("solver_version"), SOLVER_VERSION)
-    return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in differ.items()) or None
+    return describe_differences(differ) or None
 
 
 def folder_mismatch(summary: dict, outlines: str, damping: float) -> list[str]:

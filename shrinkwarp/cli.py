@@ -466,10 +466,13 @@ def _cmd_sweep(args) -> int:
 
         total = seconds = 0.0
         left = []  # the jobs to run (each file is opened once)
+        refused = 0  # ... of which with a checkpoint that will not resume
         for job in jobs:
             p = job.params
             done = is_complete(job.path)
             stale = stale_reason(job) if done else None
+            state = f"stale: {stale}" if stale else "done" if done else _to_do(job)
+            refused += state.startswith("its checkpoint will not resume")
             cost = estimate_cell_steps(job, strain=job.strain_estimate or strain)
             job_rate, _ = rate_of(job)
             if not done:
@@ -481,8 +484,10 @@ def _cmd_sweep(args) -> int:
                 eta += f" (recorded: {measured[job.name][0]:.2g} cell-steps in {measured[job.name][1]:.0f} s)"
             print(f"{job.name}: R = {p.radius:g}, adhesion = {p.adhesion:g}, realisations "
                   f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device}, ~{cost:.2g} cell-steps{eta} "
-                  f"-> {job.path} [{f'stale: {stale}' if stale else 'done' if done else _to_do(job)}]")
+                  f"-> {job.path} [{state}]")
         summary = f"{len(jobs)} jobs, {len(left)} to run, ~{total:.3g} cell-steps"
+        if refused:
+            summary += f" ({refused} with a checkpoint that will not resume: they fail until it is removed)"
         if args.throughput and left:
             sources = {(_device_kind(j.params.device), j.params.radius): rate_of(j) for j in left}
             recorded = sorted((k, v) for k, (v, how) in sources.items() if how == "record")
@@ -521,18 +526,21 @@ def _cmd_sweep(args) -> int:
 def _to_do(job) -> str:
     """A dry run's word for an unfinished job: whether it starts afresh or resumes a checkpoint."""
     from .io import RunFileError
-    from .run import checkpoint_differences, checkpoint_path, describe_differences
+    from .params import describe_differences
+    from .run import checkpoint_differences, checkpoint_path
 
     ckpt = checkpoint_path(job.path)
     if not ckpt.is_file():
         return "to run"
+    # the run would refuse a checkpoint it cannot resume (the job fails): say so now, not on a worker
     try:
         diff = checkpoint_differences(ckpt, job.params)
     except RunFileError as err:
-        return f"its checkpoint will not resume: {err}"
-    if diff:  # the run would refuse it: say so now, before a worker finds out
+        why = str(err).removeprefix(f"{ckpt}: ")
+        return f"its checkpoint will not resume ({why}): the job fails; remove {ckpt.name} to run afresh"
+    if diff:
         return (f"its checkpoint will not resume, made with other parameters ({describe_differences(diff)}): "
-                "remove it to run afresh")
+                f"the job fails; remove {ckpt.name} to run afresh")
     return "to resume from its checkpoint"
 
 

@@ -181,6 +181,11 @@ class Params:
         return out
 
 
+def describe_differences(diff: dict, *, there: str = "there", here: str = "here") -> str:
+    """``Params.differences`` in words: 'name A there, B here, ...' ('' for none)."""
+    return ", ".join(f"{k} {a!r} {there}, {b!r} {here}" for k, (a, b) in diff.items())
+
+
 CONTACT_OUTLINES = ("rest", "shrunk")
 
 # Fields added after files were first written, with the value that such a file's runs used:

@@ -11,7 +11,7 @@ import numpy as np
 
 from . import __version__
 from .io import RealisationResult, write_run
-from .params import DYNAMIC_SOLVER_VERSION, Params
+from .params import DYNAMIC_SOLVER_VERSION, Params, describe_differences
 
 __all__ = ["lattice_seed", "build_lattices", "collect_results", "run_ensemble", "RunSummary"]
 
@@ -179,7 +179,10 @@ def save_checkpoint(path, params: Params, solver, *, wall_time: float):
 
 @contextmanager
 def _checkpoint_file(path):
-    """A checkpoint opened for reading, its format checked."""
+    """A checkpoint opened for reading: its format checked and its parameters parsed, yielded as
+    (file, parameters as saved)."""
+    import json
+
     import h5py
 
     from .io import RunFileError
@@ -191,7 +194,14 @@ def _checkpoint_file(path):
     with f:
         if f.attrs.get("format") != "shrinkwarp.checkpoint":
             raise RunFileError(f"{path}: not a shrinkwarp checkpoint")
-        yield f
+        missing = [k for k in ("params_json", "wall_time") if k not in f.attrs]
+        if missing:
+            raise RunFileError(f"{path}: an incomplete checkpoint (no {' or '.join(missing)})")
+        try:
+            saved = json.loads(f.attrs["params_json"])
+        except (TypeError, ValueError):
+            raise RunFileError(f"{path}: an incomplete checkpoint (its params_json is not JSON)") from None
+        yield f, saved
 
 
 def load_checkpoint(path, params: Params) -> tuple[dict, float]:
@@ -200,41 +210,33 @@ def load_checkpoint(path, params: Params) -> tuple[dict, float]:
     version ``DYNAMIC_SOLVER_VERSION``."""
     from .io import RunFileError
 
-    with _checkpoint_file(path) as f:
-        diff = _differences(f, params)
+    with _checkpoint_file(path) as (f, saved):
+        diff = _differences(f, saved, params)
         if diff:
             raise RunFileError(f"{path}: the checkpoint was made with other parameters ({describe_differences(diff)})")
         return {name: f[name][()] for name in f}, float(f.attrs["wall_time"])
 
 
-def _differences(f, params: Params) -> dict:
-    import json
-
+def _differences(f, saved: dict, params: Params) -> dict:
     # a job retried on another worker may run on another GPU, with other chunks: same physics
-    return params.differences(json.loads(f.attrs["params_json"]), solver_version=f.attrs.get("solver_version"))
+    return params.differences(saved, solver_version=f.attrs.get("solver_version"))
 
 
 def checkpoint_differences(path, params: Params) -> dict:
     """What keeps the checkpoint at ``path`` from resuming a run with ``params``: the parameters
-    (and solver version) in which it differs, {name: (checkpoint's, these)}; empty if it resumes."""
-    with _checkpoint_file(path) as f:
-        return _differences(f, params)
-
-
-def describe_differences(diff: dict) -> str:
-    """``checkpoint_differences`` in words: 'name A there, B here, ...'."""
-    return ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in diff.items())
+    (and solver version) in which it differs, {name: (checkpoint's, these)}; empty if it resumes.
+    A file that is no complete checkpoint raises ``RunFileError``, as resuming from it would."""
+    with _checkpoint_file(path) as (f, saved):
+        return _differences(f, saved, params)
 
 
 def checkpoint_params(path) -> dict:
     """The parameters a checkpoint was made with (``Params.to_dict()``), to resume it as it was
     (fields it predates as its run had them, ``params.saved_params``)."""
-    import json
-
     from .params import saved_params
 
-    with _checkpoint_file(path) as f:
-        return saved_params(json.loads(f.attrs["params_json"]))
+    with _checkpoint_file(path) as (_, saved):
+        return saved_params(saved)
 
 
 def apply_preload(solver):

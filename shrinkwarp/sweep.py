@@ -44,7 +44,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .params import PARAM_NAMES, Params, ParameterError, read_toml
+from .params import PARAM_NAMES, Params, ParameterError, describe_differences, read_toml
 
 __all__ = ["Job", "cuda_device_for", "expand_jobs", "load_campaign", "run_job", "run_serial", "run_sweep",
            "select_jobs", "sweep_timing"]
@@ -252,7 +252,7 @@ def stale_reason(job: Job) -> str | None:
     except (RunFileError, KeyError):
         return None
     differ = job.params.differences(saved, **recorded)
-    return ", ".join(f"{k} {a!r} in the file, {b!r} in the campaign" for k, (a, b) in differ.items()) or None
+    return describe_differences(differ, there="in the file", here="in the campaign") or None
 
 
 def run_job(job: Job) -> dict:

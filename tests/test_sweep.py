@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from shrinkwarp.params import DYNAMIC_SOLVER_VERSION, ParameterError
-from shrinkwarp.run import checkpoint_path, run_ensemble
+from shrinkwarp.io import RunFileError
+from shrinkwarp.run import checkpoint_path, load_checkpoint, run_ensemble
 from shrinkwarp.sweep import expand_jobs, load_campaign, local_cluster, run_sweep
 from test_run import _datasets
 
@@ -175,30 +176,45 @@ def test_dry_run_estimates_time(campaign, capsys):
     assert len(out) == 5 and out[-1].startswith("4 jobs, 4 to run") and "h of one worker" in out[-1]
     assert all("cell-steps" in line and "[to run]" in line for line in out[:4])
     assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "fast"]) == 2
-    # a job with a checkpoint (an interrupted piece of a campaign) is said to resume, if it will
+    # a job with a checkpoint (an interrupted piece of a campaign) is said to resume if the run would
+    # resume it (load_checkpoint agrees), and otherwise that the job fails until it is removed
     job = expand_jobs(load_campaign(campaign), root=campaign.parent)[1]
     job.path.parent.mkdir(parents=True, exist_ok=True)
+    ckpt = checkpoint_path(job.path)
 
-    def checkpoint(**changed):
-        with h5py.File(checkpoint_path(job.path), "w") as f:
-            f.attrs["format"] = "shrinkwarp.checkpoint"
-            f.attrs["solver_version"] = DYNAMIC_SOLVER_VERSION
-            f.attrs["params_json"] = json.dumps({**job.params.to_dict(), **changed})
+    def checkpoint(version=DYNAMIC_SOLVER_VERSION, drop=(), **changed):
+        attrs = {"format": "shrinkwarp.checkpoint", "solver_version": version, "wall_time": 12.5,
+                 "params_json": json.dumps({**job.params.to_dict(), **changed})}
+        with h5py.File(ckpt, "w") as f:
+            f.attrs.update({k: v for k, v in attrs.items() if k not in drop})
 
-    def second_line():
+    def second_line(resumes):
         capsys.readouterr()
         assert cli.main(["sweep", str(campaign), "--dry-run"]) == 0
         out = capsys.readouterr().out.splitlines()
         assert out[1].startswith(job.name) and out[0].endswith("[to run]") and out[-1].startswith("4 jobs, 4 to run")
+        assert ("will not resume" in out[-1]) is not resumes
+        if resumes:
+            assert load_checkpoint(ckpt, job.params) == ({}, 12.5)
+        else:
+            with pytest.raises(RunFileError):
+                load_checkpoint(ckpt, job.params)
         return out[1]
 
-    checkpoint(device="cuda:3")  # another device resumes it (same physics)
-    assert second_line().endswith("[to resume from its checkpoint]")
-    checkpoint(contact_outlines="rest")  # made before shrunk outlines were the default: refused
-    assert second_line().endswith("[its checkpoint will not resume, made with other parameters "
-                                  "(contact_outlines 'rest' there, 'shrunk' here): remove it to run afresh]")
-    checkpoint_path(job.path).write_text("")
-    assert "its checkpoint will not resume" in second_line() and "not a readable checkpoint" in second_line()
+    refused = f": the job fails; remove {ckpt.name} to run afresh]"
+    checkpoint(device="cuda:3", chunk_steps=7)  # another device, other chunks: the same physics
+    assert second_line(True).endswith("[to resume from its checkpoint]")
+    checkpoint(contact_outlines="rest")  # made before shrunk outlines were the default
+    assert second_line(False).endswith("[its checkpoint will not resume, made with other parameters "
+                                       "(contact_outlines 'rest' there, 'shrunk' here)" + refused)
+    checkpoint(version=DYNAMIC_SOLVER_VERSION + 1)
+    assert f"(solver_version {DYNAMIC_SOLVER_VERSION + 1} there" in second_line(False)
+    for drop in ("params_json", "wall_time"):
+        checkpoint(drop=(drop,))
+        assert second_line(False).endswith(f"[its checkpoint will not resume (an incomplete checkpoint (no {drop}))"
+                                           + refused)
+    ckpt.write_text("")
+    assert second_line(False).endswith("[its checkpoint will not resume (not a readable checkpoint)" + refused)
 
 
 def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
