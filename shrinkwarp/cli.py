@@ -19,7 +19,7 @@ __all__ = ["main", "DEMO"]
 # `shrinkwarp run` with no parameter at all: a small demo that finishes in about a minute on one
 # CPU core. Its shrinking rate is 20x the quasi-static default, which is fine for a picture of the
 # crack pattern but not for measurements.
-DEMO = {"radius": 15.0, "samples": 4, "rate": 2e-4}
+DEMO = {"radius": 15.0, "samples": 2, "rate": 2e-4}
 
 # flag -> (Params field, type, help)
 FLAGS = {
