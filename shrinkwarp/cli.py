@@ -471,8 +471,11 @@ def _cmd_sweep(args) -> int:
             p = job.params
             done = is_complete(job.path)
             stale = stale_reason(job) if done else None
-            state = f"stale: {stale}" if stale else "done" if done else _to_do(job)
-            refused += state.startswith("its checkpoint will not resume")
+            if stale or done:
+                state = f"stale: {stale}" if stale else "done"
+            else:
+                state, fails = _to_do(job)
+                refused += fails
             cost = estimate_cell_steps(job, strain=job.strain_estimate or strain)
             job_rate, _ = rate_of(job)
             if not done:
@@ -523,25 +526,26 @@ def _cmd_sweep(args) -> int:
     return 1 if counts.get("failed") else 0
 
 
-def _to_do(job) -> str:
-    """A dry run's word for an unfinished job: whether it starts afresh or resumes a checkpoint."""
+def _to_do(job) -> tuple[str, bool]:
+    """A dry run's word for an unfinished job (whether it starts afresh or resumes a checkpoint),
+    and whether it will fail on a checkpoint that the run cannot resume."""
     from .io import RunFileError
     from .params import describe_differences
     from .run import checkpoint_differences, checkpoint_path
 
     ckpt = checkpoint_path(job.path)
     if not ckpt.is_file():
-        return "to run"
+        return "to run", False
     # the run would refuse a checkpoint it cannot resume (the job fails): say so now, not on a worker
     try:
         diff = checkpoint_differences(ckpt, job.params)
     except RunFileError as err:
         why = str(err).removeprefix(f"{ckpt}: ")
-        return f"its checkpoint will not resume ({why}): the job fails; remove {ckpt.name} to run afresh"
+        return f"its checkpoint will not resume ({why}): the job fails; remove {ckpt.name} to run afresh", True
     if diff:
         return (f"its checkpoint will not resume, made with other parameters ({describe_differences(diff)}): "
-                f"the job fails; remove {ckpt.name} to run afresh")
-    return "to resume from its checkpoint"
+                f"the job fails; remove {ckpt.name} to run afresh"), True
+    return "to resume from its checkpoint", False
 
 
 def _device_kind(device: str) -> str:
