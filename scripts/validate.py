@@ -56,14 +56,17 @@ def _adh(a: float) -> str:
     return f"{a:g}".replace(".", "p").replace("-", "m")
 
 
-def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None, outlines=None) -> dict[str, list[Case]]:
+def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None, outlines=None,
+            eps_max=None) -> dict[str, list[Case]]:
     """Every study's cases; names encode the parameters so that studies share reference runs.
 
     ``d_max``: every case stops there; None: at 0.4, or where ``d_max_for`` says for its adhesion.
     ``damping``: the gamma of every case (None: the package default); the damping study varies it
     by a factor 2 either way. ``outlines``: the contact outlines of every case (None: the package
-    default); the outlines study runs the other one beside them. Names encode neither: results of
-    another gamma or other outlines belong in another OUT (the stale check refuses to mix them).
+    default); the outlines study runs the other one beside them. ``eps_max``: the shrinkage limit
+    of every case (None: the package default). Names encode none of the three: results of another
+    gamma, other outlines or another eps_max belong in another OUT (the stale check refuses to mix
+    them).
     """
     from shrinkwarp.params import Params
 
@@ -76,6 +79,8 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None, outlines=None
         fixed = {} if damping is None else {"damping": damping}
         if outlines is not None:
             fixed["contact_outlines"] = outlines
+        if eps_max is not None:
+            fixed["eps_max"] = eps_max
         return {"adhesion": a, **(d_max_for(a) if d_max is None else {"d_max": d_max}), **fixed, **more}
 
     def ref(a):
@@ -223,12 +228,12 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
     return describe_differences(differ) or None
 
 
-def folder_mismatch(summary: dict, outlines: str, damping: float) -> list[str]:
+def folder_mismatch(summary: dict, outlines: str, damping: float, eps_max: float) -> list[str]:
     """What the cases of a results folder (its ``summary``) ran with, where it is not this
-    invocation's contact outlines or damping: the settings that every case of a folder shares
-    (names do not encode them), apart from the cases that vary them (``*_rest``, ``*_shrunk`` and
-    the quasi-static ones, of rest outlines; ``*_damp*``). A new case added to a folder of other
-    settings would be compared with references it does not share them with."""
+    invocation's contact outlines, damping or shrinkage limit: the settings that every case of a
+    folder shares (names do not encode them), apart from the cases that vary them (``*_rest``,
+    ``*_shrunk`` and the quasi-static ones, of rest outlines; ``*_damp*``). A new case added to a
+    folder of other settings would be compared with references it does not share them with."""
     from shrinkwarp.params import saved_params
 
     out = []
@@ -239,6 +244,8 @@ def folder_mismatch(summary: dict, outlines: str, damping: float) -> list[str]:
                 out.append(f"{name}: contact_outlines {params.get('contact_outlines')!r}")
         if "_damp" not in name and params.get("damping") != damping:
             out.append(f"{name}: damping {params.get('damping')!r}")
+        if params.get("eps_max") != eps_max:
+            out.append(f"{name}: eps_max {params.get('eps_max')!r}")
     return out
 
 
@@ -407,6 +414,10 @@ def main(argv=None) -> int:
                         help="contact outlines of every case (default: the package default, shrunk); the "
                              "outlines study runs the other beside them. The results folders made before "
                              "shrunk became the default hold rest cases: add --outlines rest to go on with them")
+    parser.add_argument("--eps-max", type=float, default=None,
+                        help="shrinkage limit of every case (default: the package default, 0.3): a case stops "
+                             "there if it has not reached its d_max. A run stopped earlier is the same run up "
+                             "to there, so its d_c is that of the longer run if <M_av> peaks before it")
     parser.add_argument("--out", type=Path, default=Path("docs/results/validation"))
     parser.add_argument("--work", type=Path, default=Path("validation_work"))
     parser.add_argument("--budget", type=float, default=None, help="start no case after this many seconds")
@@ -423,7 +434,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.damping is not None and not args.damping > 0:
         parser.error(f"--damping must be positive, got {args.damping}")
-    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping, args.outlines)
+    if args.eps_max is not None and not 0 < args.eps_max < 1:
+        parser.error(f"--eps-max must lie in (0, 1), got {args.eps_max}")
+    catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping, args.outlines,
+                        args.eps_max)
     unknown = [s for s in args.studies if s not in catalogue]
     if unknown:
         parser.error(f"unknown study {', '.join(unknown)}; choose from {', '.join(catalogue)}")
@@ -439,13 +453,14 @@ def main(argv=None) -> int:
 
     defaults = Params()
     own = (defaults.contact_outlines if args.outlines is None else args.outlines,
-           defaults.damping if args.damping is None else args.damping)
+           defaults.damping if args.damping is None else args.damping,
+           defaults.eps_max if args.eps_max is None else args.eps_max)
     if other := folder_mismatch(summary, *own):
         hint = (" or --outlines rest (a folder from before shrunk outlines were the default)"
                 if args.outlines is None and any("contact_outlines 'rest'" in why for why in other) else "")
         parser.error(f"{args.out} holds cases of other settings than contact_outlines {own[0]!r}, damping "
-                     f"{own[1]!r}: " + "; ".join(other[:4]) + (f" (and {len(other) - 4} more)" if len(other) > 4 else "")
-                     + f"; new cases would be compared with them (use another --out{hint}, or --damping)")
+                     f"{own[1]!r}, eps_max {own[2]!r}: " + "; ".join(other[:4]) + (f" (and {len(other) - 4} more)" if len(other) > 4 else "")
+                     + f"; new cases would be compared with them (use another --out{hint}, or --damping, --eps-max)")
     # done: the statistics file and the summary line written after it (a process killed between
     # the two left a file without a line: that case runs again, not "results of other parameters")
     done = [c for c in cases if (args.out / f"{c.name}_stats.h5").is_file() and c.name in summary]

@@ -89,6 +89,10 @@ def test_validation_catalogue_damage_ranges_and_shared_references():
     damped = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((0.08,), None, 0.4)
     assert {c.overrides["damping"] for c in damped["rate"]} == {0.4}
     assert sorted(c.overrides["damping"] for c in damped["damping"]) == [0.2, 0.4, 0.8]
+    # one --eps-max for all (the package default's is not written into the overrides)
+    limited = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((1e-3, 0.08), None, None, None, 0.1)
+    assert {c.overrides["eps_max"] for cases in limited.values() for c in cases} == {0.1}
+    assert not any("eps_max" in c.overrides for c in by_name.values())
     # the ladder: factors of 2 around the studies' gamma, each case against its neighbour towards it
     run = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]
     ladder = {c.name: c for c in run((0.08,), None, 1.6)["damping-ladder"]}
@@ -192,6 +196,10 @@ def test_validation_refuses_new_cases_in_a_folder_of_other_outlines_or_damping(t
     with pytest.raises(SystemExit) as info:
         main(argv + ["--outlines", "rest", "--damping", "0.4"])
     assert info.value.code == 2 and "a0p08_rate1e-05: damping 0.1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # every case shares the shrinkage limit: none varies it
+        main(argv + ["--outlines", "rest", "--eps-max", "0.1"])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and "a0p08_rate1e-05_shrunk: eps_max 0.3" in err and "--eps-max" in err
 
 
 def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):
