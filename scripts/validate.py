@@ -232,8 +232,9 @@ def folder_mismatch(summary: dict, outlines: str, damping: float, eps_max: float
     """What the cases of a results folder (its ``summary``) ran with, where it is not this
     invocation's contact outlines, damping or shrinkage limit: the settings that every case of a
     folder shares (names do not encode them), apart from the cases that vary them (``*_rest``,
-    ``*_shrunk`` and the quasi-static ones, of rest outlines; ``*_damp*``). A new case added to a
-    folder of other settings would be compared with references it does not share them with."""
+    ``*_shrunk`` and the quasi-static ones, of rest outlines; ``*_damp*``; no case varies eps_max).
+    A new case added to a folder of other settings would be compared with references it does not
+    share them with."""
     from shrinkwarp.params import saved_params
 
     out = []
@@ -415,9 +416,12 @@ def main(argv=None) -> int:
                              "outlines study runs the other beside them. The results folders made before "
                              "shrunk became the default hold rest cases: add --outlines rest to go on with them")
     parser.add_argument("--eps-max", type=float, default=None,
-                        help="shrinkage limit of every case (default: the package default, 0.3): a case stops "
-                             "there if it has not reached its d_max. A run stopped earlier is the same run up "
-                             "to there, so its d_c is that of the longer run if <M_av> peaks before it")
+                        help="shrinkage limit of every case (default: the package default, 0.3; at most 0.5 "
+                             "for the quasi-static studies): a case stops there if it has not reached its d_max. "
+                             "Up to there a run is the same as a longer one (only its divergence guard, a cell "
+                             "displaced by more than 2 eps_max R + 1, is tighter), so its d_c, not its bootstrap "
+                             "error nor p(m) past the stop, is the longer run's if the ensemble's <M_av> peak "
+                             "lies below the smallest final damage")
     parser.add_argument("--out", type=Path, default=Path("docs/results/validation"))
     parser.add_argument("--work", type=Path, default=Path("validation_work"))
     parser.add_argument("--budget", type=float, default=None, help="start no case after this many seconds")
@@ -436,6 +440,8 @@ def main(argv=None) -> int:
         parser.error(f"--damping must be positive, got {args.damping}")
     if args.eps_max is not None and not 0 < args.eps_max < 1:
         parser.error(f"--eps-max must lie in (0, 1), got {args.eps_max}")
+    if args.eps_max is not None and args.eps_max > 0.5 and any(s.startswith("quasistatic") for s in args.studies):
+        parser.error(f"--eps-max must be at most 0.5 for the quasi-static studies, got {args.eps_max}")
     catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping, args.outlines,
                         args.eps_max)
     unknown = [s for s in args.studies if s not in catalogue]
@@ -455,7 +461,7 @@ def main(argv=None) -> int:
     own = (defaults.contact_outlines if args.outlines is None else args.outlines,
            defaults.damping if args.damping is None else args.damping,
            defaults.eps_max if args.eps_max is None else args.eps_max)
-    if other := folder_mismatch(summary, *own):
+    if cases and (other := folder_mismatch(summary, *own)):  # (a report alone adds no case)
         hint = (" or --outlines rest (a folder from before shrunk outlines were the default)"
                 if args.outlines is None and any("contact_outlines 'rest'" in why for why in other) else "")
         parser.error(f"{args.out} holds cases of other settings than contact_outlines {own[0]!r}, damping "

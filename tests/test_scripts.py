@@ -200,6 +200,15 @@ def test_validation_refuses_new_cases_in_a_folder_of_other_outlines_or_damping(t
         main(argv + ["--outlines", "rest", "--eps-max", "0.1"])
     err = capsys.readouterr().err
     assert info.value.code == 2 and "a0p08_rate1e-05_shrunk: eps_max 0.3" in err and "--eps-max" in err
+    for bad, why in (("1.5", "(0, 1)"), ("0", "(0, 1)")):
+        with pytest.raises(SystemExit) as info:
+            main(argv + ["--outlines", "rest", "--eps-max", bad])
+        assert info.value.code == 2 and why in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:  # the quasi-static solver takes at most 0.5
+        main(["quasistatic"] + argv[1:-4] + ["--budget", "0", "--eps-max", "0.7"])
+    assert info.value.code == 2 and "at most 0.5" in capsys.readouterr().err
+    # no study (e.g. --report alone) adds no case: nothing to refuse
+    assert main(["--out", str(out), "--work", str(tmp_path / "work"), "--eps-max", "0.1"]) == 0
 
 
 def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):
