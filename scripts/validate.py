@@ -436,12 +436,19 @@ def main(argv=None) -> int:
                         help="only the cases whose names match this shell pattern (e.g. '*damp0p2'): to share a "
                              "study between processes or machines")
     args = parser.parse_args(argv)
+    from shrinkwarp.params import Params
+
     if args.damping is not None and not args.damping > 0:
         parser.error(f"--damping must be positive, got {args.damping}")
-    if args.eps_max is not None and not 0 < args.eps_max < 1:
-        parser.error(f"--eps-max must lie in (0, 1), got {args.eps_max}")
-    if args.eps_max is not None and args.eps_max > 0.5 and any(s.startswith("quasistatic") for s in args.studies):
-        parser.error(f"--eps-max must be at most 0.5 for the quasi-static studies, got {args.eps_max}")
+    if args.eps_max is not None:  # the bounds of Params and of the quasi-static solver, checked up front
+        from shrinkwarp.quasistatic import check_eps_max
+
+        try:
+            Params(eps_max=args.eps_max)
+            if any(s.startswith("quasistatic") for s in args.studies):
+                check_eps_max(args.eps_max)
+        except ValueError as err:
+            parser.error(f"--eps-max: {err}")
     catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping, args.outlines,
                         args.eps_max)
     unknown = [s for s in args.studies if s not in catalogue]
@@ -455,8 +462,6 @@ def main(argv=None) -> int:
         if not cases:
             parser.error(f"no case of {', '.join(args.studies) or 'the studies named'} matches --cases {args.cases!r}")
     summary = _read_summary(args.out)
-    from shrinkwarp.params import Params
-
     defaults = Params()
     own = (defaults.contact_outlines if args.outlines is None else args.outlines,
            defaults.damping if args.damping is None else args.damping,

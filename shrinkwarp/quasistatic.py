@@ -48,7 +48,7 @@ from .preload import beam_geometry, beam_terms, shrinkage_load
 from .run import build_lattices, can_spawn_processes
 from .timestep import _beam_stiffness_blocks, stiffness_matrix
 
-__all__ = ["QUASISTATIC_PARAMS", "SOLVER_VERSION", "parts_path", "quasistatic_breaks", "run_quasistatic"]
+__all__ = ["QUASISTATIC_PARAMS", "SOLVER_VERSION", "check_eps_max", "parts_path", "quasistatic_breaks", "run_quasistatic"]
 
 # break modes, as in the dynamic solver's log (shrinkwarp.kernels.step)
 BREAK_STRETCH = 1
@@ -352,10 +352,11 @@ class _Equilibrium:
         return u[:, :2], u[:, 2]
 
 
-def _check_eps_max(eps_max):
-    """The break strains are roots below 1/2 (the 1 / (1 - eps) of the stretch term)."""
+def check_eps_max(eps_max):
+    """Raise ValueError unless this solver can take ``eps_max``: its break strains are roots below
+    1/2 (the 1 / (1 - eps) of the stretch term)."""
     if not 0 < eps_max <= 0.5:
-        raise ValueError(f"eps_max must be in (0, 0.5] for the quasi-static solver, got {eps_max}")
+        raise ValueError(f"eps_max must be above 0 and at most 0.5 for the quasi-static solver, got {eps_max}")
 
 
 def _criterion(stretch, bend, eps, eps_th, theta_th):
@@ -420,7 +421,7 @@ def quasistatic_breaks(lattice, substrate_stiffness: float, *, eps_th: float, th
         raise ValueError(f"eps_th and theta_th must be > 0, got {eps_th}, {theta_th}")
     if not 0 < d_max <= 1:
         raise ValueError(f"d_max must be in (0, 1], got {d_max}")
-    _check_eps_max(eps_max)
+    check_eps_max(eps_max)
     if isinstance(refactor_every, bool) or not isinstance(refactor_every, (int, np.integer)) or refactor_every < 0:
         raise ValueError(f"refactor_every must be an integer >= 0, got {refactor_every!r}")
     if not contact_modulus >= 0:
@@ -537,7 +538,7 @@ def run_quasistatic(params: Params, output, *, workers: int | None = None, refac
         raise ValueError("the quasi-static solver's contact uses the rest outlines only (its linear face "
                          "model has no offset for shrunk ones yet): pass contact_outlines='rest' "
                          "(--contact-outlines rest), or contact_modulus=0 for no contact")
-    _check_eps_max(params.eps_max)  # before any lattice is built or worker started
+    check_eps_max(params.eps_max)  # before any lattice is built or worker started
     start = time.perf_counter()
     lattices, seeds, _ = build_lattices(params, with_omega=False)
     params_dict = {k: v for k, v in params.to_dict().items() if k in QUASISTATIC_PARAMS}
