@@ -440,15 +440,6 @@ def main(argv=None) -> int:
 
     if args.damping is not None and not args.damping > 0:
         parser.error(f"--damping must be positive, got {args.damping}")
-    if args.eps_max is not None:  # the bounds of Params and of the quasi-static solver, checked up front
-        from shrinkwarp.quasistatic import check_eps_max
-
-        try:
-            Params(eps_max=args.eps_max)
-            if any(s.startswith("quasistatic") for s in args.studies):
-                check_eps_max(args.eps_max)
-        except ValueError as err:
-            parser.error(f"--eps-max: {err}")
     catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping, args.outlines,
                         args.eps_max)
     unknown = [s for s in args.studies if s not in catalogue]
@@ -461,6 +452,15 @@ def main(argv=None) -> int:
         cases = [c for c in cases if fnmatch.fnmatchcase(c.name, args.cases)]
         if not cases:
             parser.error(f"no case of {', '.join(args.studies) or 'the studies named'} matches --cases {args.cases!r}")
+    if args.eps_max is not None:  # the bounds of Params and, for its cases, of the quasi-static solver
+        from shrinkwarp.quasistatic import check_eps_max
+
+        try:
+            Params(eps_max=args.eps_max)
+            if any(c.overrides.get("quasistatic") for c in cases):
+                check_eps_max(args.eps_max)
+        except ValueError as err:
+            parser.error(f"--eps-max: {err}")
     summary = _read_summary(args.out)
     defaults = Params()
     own = (defaults.contact_outlines if args.outlines is None else args.outlines,
