@@ -433,8 +433,11 @@ def _source_run(point: Point):
     """A run file of the point: its own, or the statistics' source if that still exists."""
     if point.runs:
         return point.runs[0]
-    src = Path(_text(point.stats["attrs"].get("source", "")))
-    return src if src.is_file() else None
+    from shrinkwarp.analysis.stats import resolve_source
+
+    text = _text(point.stats["attrs"].get("source", ""))
+    src = resolve_source(point.stats_path, text) if text else None
+    return src if src is not None and src.is_file() else None
 
 
 def _read_pattern(point: Point):

@@ -131,8 +131,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fragment history of every realisation, ensemble averages on a damage grid, d_c(R) with a "
         "bootstrap error, and mass distributions with log-normal and power-law fits.",
     )
-    ana.add_argument("run_file", type=Path, help="a run file written by `shrinkwarp run` or `shrinkwarp percolate`")
-    ana.add_argument("-o", "--output", type=Path, default=None, help="statistics file (default: RUN_stats.h5)")
+    ana.add_argument("run_files", type=Path, nargs="+", metavar="RUN",
+                     help="a run file written by `shrinkwarp run` or `shrinkwarp percolate`; several are pooled "
+                     "(the jobs of one sweep grid point, or realisations run one by one with --first-sample)")
+    ana.add_argument("-o", "--output", type=Path, default=None,
+                     help="statistics file (default: RUN_stats.h5; needed with several run files)")
+    ana.add_argument("--relative-sources", action="store_true",
+                     help="record the run files relative to the statistics file's folder, not as absolute paths")
     ana.add_argument("--step", default="0.002", help="damage grid spacing (default 0.002)")
     ana.add_argument("--bootstrap", default="200", help="bootstrap resamples for the error of d_c (default 200)")
     ana.add_argument("--pm-damages", default=None, help="comma-separated damages for p(m) (default 0.5, 1, 1.5 x d_c)")
@@ -329,10 +334,13 @@ def _cmd_analyze(args) -> int:
     if args.pm_damages is not None:
         pm = [_number(t, "pm_damages", float, "comma-separated numbers in (0, 1]", lambda v: 0 < v <= 1)
               for t in args.pm_damages.split(",") if t.strip()]
-    output = args.output or args.run_file.with_name(args.run_file.stem + "_stats.h5")
+    runs = args.run_files
+    if args.output is None and len(runs) > 1:
+        raise ParameterError("output", f"given (-o) when several run files are pooled ({len(runs)} here)")
+    output = args.output or runs[0].with_name(runs[0].stem + "_stats.h5")
     _check_output(output, derived=True)
-    analysis = analyze_run(args.run_file, step=step, n_boot=n_boot, pm_damages=pm)
-    write_stats(analysis, output)
+    analysis = analyze_run(runs if len(runs) > 1 else runs[0], step=step, n_boot=n_boot, pm_damages=pm)
+    write_stats(analysis, output, relative_sources=args.relative_sources)
     crit = analysis.critical
     print(
         f"wrote {output}: {analysis.curves.samples} realisations, d_c = {crit.d_c:.4f} +- {crit.d_c_err:.4f} "

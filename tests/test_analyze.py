@@ -116,3 +116,37 @@ def test_analyze_refuses_to_write_over_a_run_file(perc_file, tmp_path, capsys):
     out = tmp_path / "stats.h5"
     for _ in range(2):
         assert cli.main(["analyze", str(run), "-o", str(out), "--bootstrap", "5", "--no-plot"]) == 0
+
+
+def test_analyze_pools_run_files_and_records_them_relative(perc_file, tmp_path, capsys):
+    """Realisations 0-3 and 4-7 run apart, analysed together, are the eight of one run (same
+    lattices, same rows, same d_c and bootstrap); --relative-sources names the runs from the
+    statistics file's folder, which resolve_source turns back into the files."""
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    parts = [runs / "a.h5", runs / "b.h5"]
+    for first, part in zip((0, 4), parts):
+        assert cli.main(["percolate", "--radius", "12", "--samples", "4", "--first-sample", str(first), "--seed", "5",
+                         "--quiet", "-o", str(part)]) == 0
+    one, both = tmp_path / "one.h5", tmp_path / "stats" / "both.h5"
+    both.parent.mkdir()
+    common = ["--step", "0.005", "--bootstrap", "20", "--no-plot"]
+    assert cli.main(["analyze", str(perc_file), "-o", str(one), *common]) == 0
+    assert cli.main(["analyze", *map(str, parts), "-o", str(both), "--relative-sources", *common]) == 0
+    a, b = read_stats(one), read_stats(both)
+    np.testing.assert_array_equal(a["per_realisation"]["lattice_seed"], b["per_realisation"]["lattice_seed"])
+    np.testing.assert_array_equal(a["per_realisation"]["m_av"], b["per_realisation"]["m_av"])
+    np.testing.assert_array_equal(a["critical"]["boot_d_c"], b["critical"]["boot_d_c"])
+    assert b["attrs"]["samples"] == 8 and a["critical"]["d_c"] == b["critical"]["d_c"]
+    from shrinkwarp.analysis.stats import resolve_source
+
+    sources = json.loads(b["attrs"]["sources_json"])
+    assert sources == ["../runs/a.h5", "../runs/b.h5"] and b["attrs"]["source"] == "../runs/a.h5"
+    assert [resolve_source(both, s).resolve() for s in sources] == [p.resolve() for p in parts]
+    # the default stays absolute
+    assert json.loads(a["attrs"]["sources_json"]) == [str(perc_file.resolve())]
+    assert resolve_source(one, a["attrs"]["source"]) == perc_file.resolve()
+    # several run files need an output name
+    capsys.readouterr()
+    assert cli.main(["analyze", *map(str, parts), *common]) == 2
+    assert "given (-o) when several run files are pooled" in capsys.readouterr().err

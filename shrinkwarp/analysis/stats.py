@@ -3,9 +3,10 @@
 Statistics file layout (format ``shrinkwarp.stats``, version 1)::
 
     /               attrs: format, format_version, complete, source, sources_json (every run
-                    file pooled, a JSON list), source_mode, radius, adhesion, samples, delta,
-                    step, n_boot, shrinkwarp_version, params_json, excluded_json (the diverged
-                    realisations left out, a JSON list)
+                    file pooled, a JSON list; a relative path is relative to the statistics
+                    file's folder), source_mode, radius, adhesion, samples, delta, step, n_boot,
+                    shrinkwarp_version, params_json, excluded_json (the diverged realisations
+                    left out, a JSON list)
     /curves/        damage, m_max, m_second, m_av, m_av_m0, n_fragments and <name>_err
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
@@ -37,7 +38,8 @@ from .ensemble import CURVES, critical_damage, ensemble_curves
 from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_runs
 
-__all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "pooled_masses", "mass_distribution"]
+__all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "resolve_source", "pooled_masses",
+           "mass_distribution"]
 
 STATS_FORMAT = "shrinkwarp.stats"
 STATS_VERSION = 1
@@ -171,13 +173,24 @@ def _flatten(prefix, obj, attrs):
             attrs[f"{prefix}{key}"] = "none" if value is None else value
 
 
-def write_stats(analysis: Analysis, path) -> Path:
-    """Write the statistics file atomically."""
+def write_stats(analysis: Analysis, path, *, relative_sources: bool = False) -> Path:
+    """Write the statistics file atomically.
+
+    The run files it came from are recorded as absolute paths, or with ``relative_sources``
+    relative to the statistics file's folder (a file kept beside its runs, or committed with a
+    results folder, then names them without this machine's paths); ``resolve_source`` reads
+    either back.
+    """
     path = Path(path)
     run = analysis.run
+    base = os.path.dirname(os.path.abspath(path))
+
+    def name(p):
+        return os.path.relpath(os.path.abspath(p), base) if relative_sources else os.path.abspath(p)
+
     with atomic_h5(path, STATS_FORMAT, STATS_VERSION) as f:
-        f.attrs["source"] = os.path.abspath(run.path)
-        f.attrs["sources_json"] = json.dumps([os.path.abspath(p) for p in run.paths])
+        f.attrs["source"] = name(run.path)
+        f.attrs["sources_json"] = json.dumps([name(p) for p in run.paths])
         f.attrs["source_mode"] = run.attrs.get("mode", "simulation")
         f.attrs["params_json"] = json.dumps(run.params, sort_keys=True)
         for key in ("radius", "adhesion", "delta"):
@@ -224,6 +237,13 @@ def write_stats(analysis: Analysis, path) -> Path:
             else:
                 h.attrs["fit_error"] = entry["fit_error"]
     return path
+
+
+def resolve_source(stats_path, source) -> Path:
+    """A source recorded in a statistics file as a path: a relative one is taken from the
+    statistics file's folder (``write_stats(..., relative_sources=True)``)."""
+    source = Path(source)
+    return source if source.is_absolute() else Path(stats_path).parent / source
 
 
 def read_stats(path) -> dict:
