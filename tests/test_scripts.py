@@ -353,3 +353,40 @@ def test_validation_summary_with_a_cut_line(tmp_path, capsys):
     assert read(tmp_path) == {"a": {"case": "a", "d_c": 0.2}}
     err = capsys.readouterr().err
     assert "line 2 is not a case's record" in err and "line 3 is not a case's record" in err
+
+
+def test_rate_study_script(tmp_path, capsys, monkeypatch):
+    """Two rates on the same two lattices: peaks, pairs and run details from the files; without
+    the run files the details of the summary being replaced are kept."""
+    from shrinkwarp import cli
+
+    stats = []
+    for rate in ("2e-4", "4e-4"):
+        run, st = tmp_path / f"r{rate}.h5", tmp_path / f"r{rate}_stats.h5"
+        assert cli.main(["run", "--radius", "5", "--samples", "2", "--rate", rate, "--d-max", "0.4", "--eps-max", "0.1",
+                         "--snapshot-damages", "", "--device", "cpu", "--no-plot", "--quiet", "-o", str(run)]) == 0
+        assert cli.main(["analyze", str(run), "-o", str(st), "--step", "0.005", "--bootstrap", "10", "--no-plot",
+                         "--relative-sources"]) == 0
+        stats.append(st)
+    out, png = tmp_path / "summary.json", tmp_path / "peaks.png"
+    argv = [*map(str, stats), "--out", str(out), "--plot", str(png), "--title", "test"]
+    _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
+    summary = json.loads(out.read_text())
+    slow, fast = summary["rates"]
+    assert (slow["rate"], fast["rate"], slow["K"]) == (2e-4, 4e-4, 2) and slow["lattice_seeds"] == fast["lattice_seeds"]
+    (p,) = summary["pairs"]
+    assert p["rows"] == 2 and p["compare_stats(reference=fast, other=slow)"]["paired"]
+    diff = [round(a - b, 3) for a, b in zip(slow["peaks_per_realisation"], fast["peaks_per_realisation"])]
+    assert p["peak_difference_slow_minus_fast"] == diff
+    import h5py
+
+    with h5py.File(tmp_path / "r2e-4.h5") as f:
+        steps = [int(f["realisations"][k].attrs["final_step"]) for k in sorted(f["realisations"])]
+    rows = slow["realisations"]
+    assert [r["final_step"] for r in rows] == steps and [r["lattice_seed"] for r in rows] == slow["lattice_seeds"]
+    assert all(0 < r["strain_at_peak"] <= r["final_strain"] and r["stop_reason"] == "d_max" for r in rows)
+    assert png.stat().st_size > 10_000
+    for rate in ("2e-4", "4e-4"):  # the run files gone: their details are carried over
+        (tmp_path / f"r{rate}.h5").unlink()
+    _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
+    assert json.loads(out.read_text()) == summary
