@@ -436,7 +436,7 @@ def _source_run(point: Point):
     from shrinkwarp.analysis.stats import resolve_source
 
     text = _text(point.stats["attrs"].get("source", ""))
-    src = resolve_source(point.stats_path, text) if text else None
+    src = resolve_source(point.stats_path, text, point.stats["attrs"]) if text else None
     return src if src is not None and src.is_file() else None
 
 

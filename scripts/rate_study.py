@@ -9,23 +9,30 @@ identified by lattice seed) -> a JSON summary and a figure of the peaks of <M_av
 Per rate: the pooled d_c with its bootstrap error, each realisation's peak of <M_av> on the damage
 grid, their mean and standard error. Per pair of neighbouring rates (and the slowest and fastest
 rates with as many realisations as the most): the paired differences of the peaks on their common
-lattices and ``compare_stats`` (reference: the faster rate). Where a statistics file's run files are
-present (a relative source is taken from the statistics file's folder) each run's steps, final
-shrinkage, shrinkage at its peak and wall time are read from them; where they are not, those of the
-summary being replaced (``--out``, if it exists and lists the same file) are kept.
+lattices and ``compare_stats`` (reference: the faster rate); a pair that cannot be compared gets
+its reason. Each realisation's steps, final shrinkage, shrinkage at its peak and wall time are read
+from its run file where that is here (``resolve_source``); where it is not, the row of the summary
+being replaced (``--out``, same statistics file name, same lattice seed and peak) is kept, and
+lattice seeds with neither are listed under ``realisations_missing``.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
+import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from shrinkwarp.analysis.compare import common_realisations, compare_stats
+from shrinkwarp.analysis.compare import (
+    common_realisations,
+    compare_stats,
+    realisation_seeds,
+)
 from shrinkwarp.analysis.stats import read_stats, resolve_source
 
 
@@ -42,63 +49,89 @@ def peaks(stats: dict) -> np.ndarray:
     return stats["curves"]["damage"][np.argmax(stats["per_realisation"]["m_av"], axis=1)]
 
 
-def run_details(path: Path, peak: float) -> list[dict]:
-    """Steps, stop and shrinkage of every realisation of one run file; shrinkage at ``peak``."""
-    out = []
+def run_details(path: Path, peak_by_seed: dict) -> dict:
+    """Steps, stop and shrinkage of the realisations of one run file that are in ``peak_by_seed``
+    (lattice seed -> damage of its peak), with the shrinkage at that peak; by lattice seed."""
+    out = {}
     with h5py.File(path, "r") as f:
-        for name in sorted(f["realisations"]):
-            g = f["realisations"][name]
+        groups = [f["realisations"][name] for name in sorted(f["realisations"])]
+        for g in groups:
+            seed = int(g.attrs["lattice_seed"])
+            if seed not in peak_by_seed:
+                continue
             strains = g["breaks/strain"][()]
-            n = round(peak * int(g.attrs["num_beams"]))
-            out.append({
-                "file": path.name, "lattice_seed": int(g.attrs["lattice_seed"]),
-                "final_step": int(g.attrs["final_step"]), "final_damage": _r(g.attrs["final_damage"]),
-                "final_strain": _r(g.attrs.get("final_strain", float("nan"))), "stop_reason": str(g.attrs["stop_reason"]),
-                "strain_at_peak": _r(strains[min(max(n, 1), len(strains)) - 1]) if len(strains) else None,
-                "wall_time_s": _r(f.attrs.get("wall_time", float("nan")), 1),
-            })
+            n = round(peak_by_seed[seed] * int(g.attrs["num_beams"]))
+            row = {"file": path.name, "lattice_seed": seed, "final_step": int(g.attrs["final_step"]),
+                   "final_damage": _r(g.attrs["final_damage"]),
+                   "final_strain": _r(g.attrs.get("final_strain", float("nan"))),
+                   "stop_reason": str(g.attrs["stop_reason"]),
+                   "strain_at_peak": _r(strains[min(max(n, 1), len(strains)) - 1]) if len(strains) else None}
+            # the file's wall time is a realisation's only where the file holds one
+            row["wall_time_s" if len(groups) == 1 else "file_wall_time_s"] = _r(f.attrs.get("wall_time", float("nan")), 1)
+            out[seed] = row
     return out
 
 
 def summarise(path: Path, previous: dict) -> dict:
     stats = read_stats(path)
     params = json.loads(stats["attrs"]["params_json"])
+    if "rate" not in params:
+        raise SystemExit(f"{path}: its parameters record no rate")
     p = peaks(stats)
     crit = stats["critical"]
     entry = {"rate": params["rate"], "stats": path.name, "K": len(p), "d_c": _r(crit["d_c"]),
              "d_c_err": _r(crit["d_c_err"]), "peaks_per_realisation": [_r(x, 3) for x in p],
              "peaks_mean": _r(p.mean(), 3), "peaks_sem": _r(p.std(ddof=1) / np.sqrt(len(p))) if len(p) > 1 else None}
-    seeds = [int(s) for s in stats["per_realisation"].get("lattice_seed", [])]
-    if seeds:
-        entry["lattice_seeds"] = seeds
-    sources = [resolve_source(path, s) for s in json.loads(stats["attrs"]["sources_json"])]
-    if seeds and sources and all(s.is_file() for s in sources):
-        details = {}
-        for s in sources:
-            for row in run_details(s, 0.0):
-                details[row["lattice_seed"]] = (s, row)
-        entry["realisations"] = []
-        for k, seed in enumerate(seeds):  # the statistics' row order, with the shrinkage at each row's peak
-            src, _ = details[seed]
-            row = next(r for r in run_details(src, float(p[k])) if r["lattice_seed"] == seed)
-            entry["realisations"].append(row)
-    elif previous.get(path.name, {}).get("realisations"):
-        entry["realisations"] = previous[path.name]["realisations"]
+    seeds = realisation_seeds(stats)
+    if seeds is None:
+        return entry
+    seeds = [int(x) for x in seeds]
+    entry["lattice_seeds"] = seeds
+    peak_by_seed = {seed: float(p[k]) for k, seed in enumerate(seeds)}
+    attrs = stats["attrs"]
+    names = json.loads(attrs["sources_json"]) if "sources_json" in attrs else [attrs.get("source", "")]
+    details = {}
+    for name in filter(None, names):  # from the run files that are here
+        src = resolve_source(path, name, attrs)
+        if src.is_file():
+            try:
+                details.update(run_details(src, peak_by_seed))
+            except (OSError, KeyError) as exc:
+                print(f"rate_study: {src}: not read ({exc})", file=sys.stderr)
+    # the rest from the summary being replaced, row by row, where its row had the same peak
+    old = previous.get(path.name, {})
+    for k, row in enumerate(old.get("realisations", [])):
+        seed = row.get("lattice_seed")
+        old_peaks = old.get("peaks_per_realisation", [])
+        if seed in peak_by_seed and seed not in details and k < len(old_peaks) \
+                and old_peaks[k] == _r(peak_by_seed[seed], 3):
+            details[seed] = row
+    missing = [seed for seed in seeds if seed not in details]
+    if len(missing) < len(seeds):
+        entry["realisations"] = [details[seed] for seed in seeds if seed in details]  # the statistics' row order
+    if missing:
+        entry["realisations_missing"] = missing
+        print(f"rate_study: {path.name}: no run details for lattice seeds {missing}", file=sys.stderr)
     return entry
 
 
 def pair(slow: Path, fast: Path) -> dict:
     a, b = read_stats(fast), read_stats(slow)
+    out = {"slow": _rate(b), "fast": _rate(a)}
     rows = common_realisations(a, b)
     if rows is None:
-        raise SystemExit(f"{slow.name} and {fast.name} share no recorded lattice seeds: nothing to pair")
+        return {**out, "error": f"{slow.name} and {fast.name} cannot be paired (no lattice seeds in common, "
+                "or other radius, seed or disorder)"}
     diff = peaks(b)[rows[1]] - peaks(a)[rows[0]]
-    cmp = compare_stats(fast, slow)
+    try:
+        cmp = compare_stats(fast, slow)
+    except ValueError as exc:
+        return {**out, "error": str(exc)}
     keep = {"paired": cmp["paired"], "realisations": list(cmp["realisations"])}
     for name in ("m_av", "m_max"):
         keep[name] = {k: _r(cmp[name][k]) for k in ("p_value", "within_2", "median_z")}
     keep["d_c"] = {k: _r(v) for k, v in cmp["d_c"].items()}
-    return {"slow": _rate(b), "fast": _rate(a), "rows": len(diff),
+    return {**out, "rows": len(diff),
             "peak_difference_slow_minus_fast": [_r(x, 3) for x in diff], "mean": _r(diff.mean(), 3),
             "sem": _r(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else None,
             "compare_stats(reference=fast, other=slow)": keep}
@@ -124,7 +157,8 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str):
     ax.errorbar([e["rate"] for e in fulls], [e["peaks_mean"] for e in fulls], [e["peaks_sem"] for e in fulls],
                 fmt="o-", color="C3", capsize=3, zorder=3, label=f"mean of the {full} realisations' peaks (+- s.e.)")
     partial = [e for e in rates if e["K"] < full]
-    note = "; at " + ", ".join(f"{e['rate']:g}: K = {e['K']}" for e in partial) if partial else ""
+    note = "; at " + ", ".join(f"{e['rate']:g}: K = {e['K']}" + (", no bar" if e["K"] <= 2 else "")
+                               for e in partial) if partial else ""
     for e in rates:
         err = e["d_c_err"] if e["K"] > 2 else None  # a bootstrap over two realisations takes two values
         ax.errorbar(e["rate"] * 1.06, e["d_c"], err, fmt="s", mfc="none", color="C0", capsize=3, zorder=2,
@@ -144,38 +178,59 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str):
     plt.close(fig)
 
 
+def _describe(path: Path) -> dict:
+    params = json.loads(read_stats(path)["attrs"]["params_json"])
+    return {"R": params.get("radius"), "a": params.get("adhesion"), "outlines": params.get("contact_outlines", "rest"),
+            "device": params.get("device", "?"), "seed": params.get("seed"), "delta": params.get("delta")}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("stats", type=Path, nargs="+", help="statistics files, one per rate")
     ap.add_argument("--rest", type=Path, default=None, help="a reference statistics file drawn as one point")
-    ap.add_argument("--rest-label", default="rest outlines, K = 20, rate 1e-5 (H200)")
+    ap.add_argument("--rest-label", default=None, help="its legend (default: its outlines, K and rate)")
     ap.add_argument("--out", type=Path, required=True, help="the JSON summary")
     ap.add_argument("--plot", type=Path, default=None, help="the figure (PNG)")
-    ap.add_argument("--title", default="R = 30, D_s/<D_b> = 0.08, shrunk outlines (CPU); grey: one lattice")
-    ap.add_argument("--what", default="D_s/<D_b> = 0.08, R = 30, seed 0, delta 1, shrunk outlines, the defaults but "
-                    "the rate; peak of <M_av> per realisation (rows: realisations 0..K-1 in order) and the pooled "
-                    "d_c with its bootstrap error")
+    ap.add_argument("--title", default=None, help="the figure's title (default: R, adhesion, outlines, device)")
+    ap.add_argument("--what", default=None, help="the summary's description (default: from the parameters)")
     args = ap.parse_args(argv)
+    names = [p.name for p in args.stats]
+    if len(set(names)) < len(names):
+        raise SystemExit("rate_study: statistics files of the same name (the summary names them by file name)")
     previous = {}
     if args.out.is_file():
         previous = {e["stats"]: e for e in json.loads(args.out.read_text()).get("rates", [])}
-    rates = sorted((summarise(p, previous) for p in args.stats), key=lambda e: e["rate"])
-    by_rate = {e["rate"]: p for p in args.stats for e in rates if e["stats"] == p.name}
-    order = [e["rate"] for e in rates]
-    pairs = [(order[i], order[i + 1]) for i in range(len(order) - 1)]
-    full = [e["rate"] for e in rates if e["K"] == max(x["K"] for x in rates)]
-    if len(full) > 2 and (full[0], full[-1]) not in pairs:
+    entries = sorted(((summarise(p, previous), p) for p in args.stats), key=lambda ep: ep[0]["rate"])
+    for (e1, p1), (e2, p2) in itertools.pairwise(entries):
+        if e1["rate"] == e2["rate"]:
+            raise SystemExit(f"rate_study: {p1} and {p2} are both at rate {e1['rate']:g}: one statistics file per rate")
+    rates = [e for e, _ in entries]
+    pairs = [(i, i + 1) for i in range(len(entries) - 1)]
+    full = [i for i, e in enumerate(rates) if e["K"] == max(x["K"] for x in rates)]
+    if len(full) >= 2 and (full[0], full[-1]) not in pairs:
         pairs.append((full[0], full[-1]))
-    summary = {"what": args.what, "rates": rates, "pairs": [pair(by_rate[s], by_rate[f]) for s, f in pairs]}
+    d = _describe(args.stats[0])
+    what = args.what or (f"D_s/<D_b> = {d['a']:g}, R = {d['R']:g}, seed {d['seed']}, delta {d['delta']:g}, "
+                         f"{d['outlines']} outlines, the defaults but the rate; peak of <M_av> per realisation "
+                         "(in each statistics file's row order, lattice_seeds) and the pooled d_c with its bootstrap "
+                         "error")
+    summary = {"what": what, "rates": rates, "pairs": [pair(entries[i][1], entries[j][1]) for i, j in pairs]}
     args.out.write_text(json.dumps(summary, indent=1) + "\n")
     print(f"wrote {args.out}")
+    for entry in summary["pairs"]:
+        if "error" in entry:
+            print(f"rate_study: pair {entry['slow']:g} / {entry['fast']:g}: {entry['error']}", file=sys.stderr)
     if args.plot:
         rest = None
         if args.rest:
             r = read_stats(args.rest)
-            rest = {"rate": json.loads(r["attrs"]["params_json"])["rate"], "d_c": r["critical"]["d_c"],
-                    "d_c_err": r["critical"]["d_c_err"], "label": args.rest_label}
-        plot(summary, rest, args.plot, args.title)
+            rp = json.loads(r["attrs"]["params_json"])
+            label = args.rest_label or (f"{rp.get('contact_outlines', 'rest')} outlines, K = {r['attrs']['samples']}, "
+                                        f"rate {rp['rate']:g}")
+            rest = {"rate": rp["rate"], "d_c": r["critical"]["d_c"], "d_c_err": r["critical"]["d_c_err"], "label": label}
+        title = args.title or (f"R = {d['R']:g}, D_s/<D_b> = {d['a']:g}, {d['outlines']} outlines ({d['device']}); "
+                               "grey: one lattice")
+        plot(summary, rest, args.plot, title)
         print(f"wrote {args.plot}")
 
 

@@ -1,6 +1,7 @@
 """`shrinkwarp analyze` and `shrinkwarp percolate` end to end on small ensembles."""
 
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -121,15 +122,17 @@ def test_analyze_refuses_to_write_over_a_run_file(perc_file, tmp_path, capsys):
 def test_analyze_pools_run_files_and_records_them_relative(perc_file, tmp_path, capsys):
     """Realisations 0-3 and 4-7 run apart, analysed together, are the eight of one run (same
     lattices, same rows, same d_c and bootstrap); --relative-sources names the runs from the
-    statistics file's folder, which resolve_source turns back into the files."""
+    statistics file's folder, links followed (written through a linked folder, read from its
+    target), which resolve_source turns back into the files."""
     runs = tmp_path / "runs"
     runs.mkdir()
     parts = [runs / "a.h5", runs / "b.h5"]
     for first, part in zip((0, 4), parts):
         assert cli.main(["percolate", "--radius", "12", "--samples", "4", "--first-sample", str(first), "--seed", "5",
                          "--quiet", "-o", str(part)]) == 0
-    one, both = tmp_path / "one.h5", tmp_path / "stats" / "both.h5"
-    both.parent.mkdir()
+    (tmp_path / "deep" / "stats").mkdir(parents=True)
+    (tmp_path / "link").symlink_to(tmp_path / "deep" / "stats")
+    one, both = tmp_path / "one.h5", tmp_path / "link" / "both.h5"
     common = ["--step", "0.005", "--bootstrap", "20", "--no-plot"]
     assert cli.main(["analyze", str(perc_file), "-o", str(one), *common]) == 0
     assert cli.main(["analyze", *map(str, parts), "-o", str(both), "--relative-sources", *common]) == 0
@@ -141,11 +144,21 @@ def test_analyze_pools_run_files_and_records_them_relative(perc_file, tmp_path, 
     from shrinkwarp.analysis.stats import resolve_source
 
     sources = json.loads(b["attrs"]["sources_json"])
-    assert sources == ["../runs/a.h5", "../runs/b.h5"] and b["attrs"]["source"] == "../runs/a.h5"
-    assert [resolve_source(both, s).resolve() for s in sources] == [p.resolve() for p in parts]
-    # the default stays absolute
+    assert sources == ["../../runs/a.h5", "../../runs/b.h5"] and b["attrs"]["source"] == "../../runs/a.h5"
+    assert b["attrs"]["sources_relative_to"] == "statistics folder"
+    for where in (both, tmp_path / "deep" / "stats" / "both.h5"):
+        assert [resolve_source(where, s, b["attrs"]) for s in sources] == [p.resolve() for p in parts]
+        assert all(resolve_source(where, s, b["attrs"]).is_file() for s in sources)
+    # beside its runs a statistics file names them bare
+    beside = runs / "ab_stats.h5"
+    assert cli.main(["analyze", *map(str, parts), "-o", str(beside), "--relative-sources", *common]) == 0
+    assert json.loads(read_stats(beside)["attrs"]["sources_json"]) == ["a.h5", "b.h5"]
+    # the default stays absolute; a relative name without the marker (older files, cut by hand)
+    # is taken as recorded, from the caller's folder
     assert json.loads(a["attrs"]["sources_json"]) == [str(perc_file.resolve())]
-    assert resolve_source(one, a["attrs"]["source"]) == perc_file.resolve()
+    assert "sources_relative_to" not in a["attrs"]
+    assert resolve_source(one, a["attrs"]["source"], a["attrs"]) == perc_file.resolve()
+    assert resolve_source(both, "runs/x.h5", {}) == Path("runs/x.h5")
     # several run files need an output name
     capsys.readouterr()
     assert cli.main(["analyze", *map(str, parts), *common]) == 2

@@ -320,3 +320,21 @@ def test_a_job_file_from_before_contact_outlines_pools_with_a_new_one(tmp_path):
                      "--snapshot-damages", "", "--quiet", "-o", str(other)]) == 0
     rc, out, err = make_figures([a, b, other, "-o", tmp_path / "figs2", "--only", "5"])
     assert rc != 0 and "contact_outlines ('rest' and 'shrunk')" in err
+
+
+def test_a_point_finds_its_run_from_the_statistics_folder(tmp_path, monkeypatch):
+    """_source_run: sources marked relative to the statistics folder are found from there, from
+    any working folder; an unmarked relative name (older files) from the working folder."""
+    Point, source_run = MAKE_FIGURES["Point"], MAKE_FIGURES["_source_run"]
+    (tmp_path / "stats").mkdir()
+    (tmp_path / "runs").mkdir()
+    run = tmp_path / "runs" / "r.h5"
+    run.write_bytes(b"")
+    stats_path = tmp_path / "stats" / "s_stats.h5"
+    marked = {"attrs": {"source": "../runs/r.h5", "sources_relative_to": "statistics folder"}}
+    unmarked = {"attrs": {"source": "runs/r.h5"}}
+    monkeypatch.chdir(tmp_path / "stats")
+    assert source_run(Point("simulation", 8, 0.08, stats_path, marked, [])) == run.resolve()
+    assert source_run(Point("simulation", 8, 0.08, stats_path, unmarked, [])) is None
+    monkeypatch.chdir(tmp_path)
+    assert source_run(Point("simulation", 8, 0.08, stats_path, unmarked, [])) == Path("runs/r.h5")

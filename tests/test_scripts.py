@@ -356,37 +356,59 @@ def test_validation_summary_with_a_cut_line(tmp_path, capsys):
 
 
 def test_rate_study_script(tmp_path, capsys, monkeypatch):
-    """Two rates on the same two lattices: peaks, pairs and run details from the files; without
-    the run files the details of the summary being replaced are kept."""
+    """Two rates on the same two lattices, the faster run one realisation per file and pooled in
+    the other order: peaks paired by lattice seed, run details from the files; a run file gone,
+    its rows kept from the summary being replaced; one file per rate."""
+    import h5py
+    import pytest
+
     from shrinkwarp import cli
 
-    stats = []
-    for rate in ("2e-4", "4e-4"):
-        run, st = tmp_path / f"r{rate}.h5", tmp_path / f"r{rate}_stats.h5"
-        assert cli.main(["run", "--radius", "5", "--samples", "2", "--rate", rate, "--d-max", "0.4", "--eps-max", "0.1",
-                         "--snapshot-damages", "", "--device", "cpu", "--no-plot", "--quiet", "-o", str(run)]) == 0
-        assert cli.main(["analyze", str(run), "-o", str(st), "--step", "0.005", "--bootstrap", "10", "--no-plot",
-                         "--relative-sources"]) == 0
-        stats.append(st)
+    common = ["--radius", "5", "--d-max", "0.4", "--eps-max", "0.1", "--snapshot-damages", "", "--device", "cpu",
+              "--no-plot", "--quiet"]
+    analyze = ["--step", "0.005", "--bootstrap", "10", "--no-plot", "--relative-sources"]
+    slow_run, slow_stats = tmp_path / "slow.h5", tmp_path / "slow_stats.h5"
+    assert cli.main(["run", *common, "--samples", "2", "--rate", "2e-4", "-o", str(slow_run)]) == 0
+    assert cli.main(["analyze", str(slow_run), "-o", str(slow_stats), *analyze]) == 0
+    fast_runs = [tmp_path / f"fast_r{k}.h5" for k in (1, 0)]
+    for k, run in zip((1, 0), fast_runs):
+        assert cli.main(["run", *common, "--samples", "1", "--first-sample", str(k), "--rate", "4e-4",
+                         "-o", str(run)]) == 0
+    fast_stats = tmp_path / "fast_stats.h5"
+    assert cli.main(["analyze", *map(str, fast_runs), "-o", str(fast_stats), *analyze]) == 0
     out, png = tmp_path / "summary.json", tmp_path / "peaks.png"
-    argv = [*map(str, stats), "--out", str(out), "--plot", str(png), "--title", "test"]
+    argv = [str(fast_stats), str(slow_stats), "--out", str(out), "--plot", str(png)]
     _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
     summary = json.loads(out.read_text())
     slow, fast = summary["rates"]
-    assert (slow["rate"], fast["rate"], slow["K"]) == (2e-4, 4e-4, 2) and slow["lattice_seeds"] == fast["lattice_seeds"]
+    assert (slow["rate"], fast["rate"], slow["K"], fast["K"]) == (2e-4, 4e-4, 2, 2)
+    assert fast["lattice_seeds"] == slow["lattice_seeds"][::-1]  # realisation 1 first
     (p,) = summary["pairs"]
     assert p["rows"] == 2 and p["compare_stats(reference=fast, other=slow)"]["paired"]
-    diff = [round(a - b, 3) for a, b in zip(slow["peaks_per_realisation"], fast["peaks_per_realisation"])]
+    # the pair's rows follow the faster file: realisation 1, then 0
+    diff = [round(slow["peaks_per_realisation"][1 - k] - fast["peaks_per_realisation"][k], 3) for k in range(2)]
     assert p["peak_difference_slow_minus_fast"] == diff
-    import h5py
-
-    with h5py.File(tmp_path / "r2e-4.h5") as f:
+    with h5py.File(slow_run) as f:
         steps = [int(f["realisations"][k].attrs["final_step"]) for k in sorted(f["realisations"])]
     rows = slow["realisations"]
     assert [r["final_step"] for r in rows] == steps and [r["lattice_seed"] for r in rows] == slow["lattice_seeds"]
     assert all(0 < r["strain_at_peak"] <= r["final_strain"] and r["stop_reason"] == "d_max" for r in rows)
-    assert png.stat().st_size > 10_000
-    for rate in ("2e-4", "4e-4"):  # the run files gone: their details are carried over
-        (tmp_path / f"r{rate}.h5").unlink()
+    assert "wall_time_s" in fast["realisations"][0] and "file_wall_time_s" in rows[0]  # one realisation a file
+    assert [r["file"] for r in fast["realisations"]] == ["fast_r1.h5", "fast_r0.h5"]
+    assert "D_s/<D_b> = 0.08, R = 5" in summary["what"] and png.stat().st_size > 10_000
+    fast_runs[0].unlink()  # realisation 1's run file gone: its row is kept from the summary
+    slow_run.unlink()
     _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
     assert json.loads(out.read_text()) == summary
+    out.unlink()  # and without a summary to keep them from, the missing rows are named
+    _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
+    again = json.loads(out.read_text())
+    assert again["rates"][1]["realisations_missing"] == [fast["lattice_seeds"][0]]
+    assert [r["file"] for r in again["rates"][1]["realisations"]] == ["fast_r0.h5"]
+    assert "realisations" not in again["rates"][0]
+    copy = tmp_path / "other" / "slow2_stats.h5"  # two files of one rate are refused
+    copy.parent.mkdir()
+    copy.write_bytes(slow_stats.read_bytes())
+    monkeypatch.setattr(sys, "argv", ["rate_study.py", str(slow_stats), str(copy), "--out", str(out)])
+    with pytest.raises(SystemExit, match="both at rate 0.0002"):
+        runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")

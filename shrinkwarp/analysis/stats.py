@@ -3,10 +3,10 @@
 Statistics file layout (format ``shrinkwarp.stats``, version 1)::
 
     /               attrs: format, format_version, complete, source, sources_json (every run
-                    file pooled, a JSON list; a relative path is relative to the statistics
-                    file's folder), source_mode, radius, adhesion, samples, delta, step, n_boot,
-                    shrinkwarp_version, params_json, excluded_json (the diverged realisations
-                    left out, a JSON list)
+                    file pooled, a JSON list), sources_relative_to (only where they are
+                    relative to this file's folder: "statistics folder"), source_mode, radius,
+                    adhesion, samples, delta, step, n_boot, shrinkwarp_version, params_json,
+                    excluded_json (the diverged realisations left out, a JSON list)
     /curves/        damage, m_max, m_second, m_av, m_av_m0, n_fragments and <name>_err
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
@@ -178,25 +178,38 @@ def write_stats(analysis: Analysis, path, *, relative_sources: bool = False) -> 
 
     The run files it came from are recorded as absolute paths, or with ``relative_sources``
     relative to the statistics file's folder (a file kept beside its runs, or committed with a
-    results folder, then names them without this machine's paths); ``resolve_source`` reads
-    either back.
+    results folder, then names them without this machine's paths; the attribute
+    ``sources_relative_to = "statistics folder"`` says so); ``resolve_source`` reads either back.
+    Links are followed on both sides. A run file with no relative path from there (another
+    drive) is recorded as an absolute path.
     """
     path = Path(path)
     run = analysis.run
-    base = os.path.dirname(os.path.abspath(path))
+    base = os.path.dirname(os.path.realpath(path))
 
-    def name(p):
-        return os.path.relpath(os.path.abspath(p), base) if relative_sources else os.path.abspath(p)
+    def recorded(p):
+        if relative_sources:
+            try:
+                return os.path.relpath(os.path.realpath(p), base)
+            except ValueError:  # no relative path between them (Windows drives)
+                pass
+        return os.path.abspath(p)
 
+    sources = [recorded(p) for p in run.paths]
+    # a pooled run names its diverged realisations "path:name"
+    excluded = [recorded(e.rsplit(":", 1)[0]) + ":" + e.rsplit(":", 1)[1] if len(run.paths) > 1 else e
+                for e in run.excluded]
     with atomic_h5(path, STATS_FORMAT, STATS_VERSION) as f:
-        f.attrs["source"] = name(run.path)
-        f.attrs["sources_json"] = json.dumps([name(p) for p in run.paths])
+        f.attrs["source"] = recorded(run.path)
+        f.attrs["sources_json"] = json.dumps(sources)
+        if relative_sources:
+            f.attrs["sources_relative_to"] = "statistics folder"
         f.attrs["source_mode"] = run.attrs.get("mode", "simulation")
         f.attrs["params_json"] = json.dumps(run.params, sort_keys=True)
         for key in ("radius", "adhesion", "delta"):
             f.attrs[key] = run.params.get(key, np.nan)
         f.attrs["samples"] = len(run.histories)
-        f.attrs["excluded_json"] = json.dumps(list(run.excluded))  # diverged realisations left out
+        f.attrs["excluded_json"] = json.dumps(excluded)  # diverged realisations left out
         f.attrs["step"] = analysis.step
         f.attrs["shrinkwarp_version"] = __version__
         g = f.create_group("curves")
@@ -239,11 +252,21 @@ def write_stats(analysis: Analysis, path, *, relative_sources: bool = False) -> 
     return path
 
 
-def resolve_source(stats_path, source) -> Path:
-    """A source recorded in a statistics file as a path: a relative one is taken from the
-    statistics file's folder (``write_stats(..., relative_sources=True)``)."""
+def resolve_source(stats_path, source, attrs) -> Path:
+    """A run file named in a statistics file (``source`` or an entry of ``sources_json``; ``attrs``
+    the file's attributes) as a path to open: where the file says its sources are relative to its
+    folder (``write_stats(..., relative_sources=True)``), from there, links followed; otherwise as
+    recorded (an older file's relative names, cut by hand, are relative to where its runs were
+    made, the folder the caller works in)."""
     source = Path(source)
-    return source if source.is_absolute() else Path(stats_path).parent / source
+    if source.is_absolute() or _text(attrs.get("sources_relative_to", "")) != "statistics folder":
+        return source
+    # the folder has no links left, so its ".." can be folded
+    return Path(os.path.normpath(os.path.join(os.path.dirname(os.path.realpath(stats_path)), source)))
+
+
+def _text(value) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
 
 
 def read_stats(path) -> dict:
