@@ -157,6 +157,10 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str):
     ax.errorbar([e["rate"] for e in fulls], [e["peaks_mean"] for e in fulls], [e["peaks_sem"] for e in fulls],
                 fmt="o-", color="C3", capsize=3, zorder=3, label=f"mean of the {full} realisations' peaks (+- s.e.)")
     partial = [e for e in rates if e["K"] < full]
+    if partial:
+        ax.errorbar([e["rate"] for e in partial], [e["peaks_mean"] for e in partial],
+                    [e["peaks_sem"] or 0 for e in partial], fmt="o", mfc="none", color="C3", capsize=3, zorder=3,
+                    label="mean of the peaks where fewer ran")
     note = "; at " + ", ".join(f"{e['rate']:g}: K = {e['K']}" + (", no bar" if e["K"] <= 2 else "")
                                for e in partial) if partial else ""
     for e in rates:
@@ -181,7 +185,7 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str):
 def _describe(path: Path) -> dict:
     params = json.loads(read_stats(path)["attrs"]["params_json"])
     return {"R": params.get("radius"), "a": params.get("adhesion"), "outlines": params.get("contact_outlines", "rest"),
-            "device": params.get("device", "?"), "seed": params.get("seed"), "delta": params.get("delta")}
+            "device": {"cpu": "CPU"}.get(params.get("device"), params.get("device", "?")), "seed": params.get("seed"), "delta": params.get("delta")}
 
 
 def main(argv=None):
