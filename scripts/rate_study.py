@@ -40,6 +40,11 @@ def _r(x, nd=4):
     return None if x is None or not math.isfinite(x) else round(float(x), nd)
 
 
+def _sem(x: np.ndarray):
+    """The standard error of a mean (None for one value)."""
+    return _r(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else None
+
+
 def _rate(stats: dict) -> float:
     return json.loads(stats["attrs"]["params_json"])["rate"]
 
@@ -81,7 +86,7 @@ def summarise(path: Path, previous: dict) -> dict:
     crit = stats["critical"]
     entry = {"rate": params["rate"], "stats": path.name, "K": len(p), "d_c": _r(crit["d_c"]),
              "d_c_err": _r(crit["d_c_err"]), "peaks_per_realisation": [_r(x, 3) for x in p],
-             "peaks_mean": _r(p.mean(), 3), "peaks_sem": _r(p.std(ddof=1) / np.sqrt(len(p))) if len(p) > 1 else None}
+             "peaks_mean": _r(p.mean(), 3), "peaks_sem": _sem(p)}
     seeds = realisation_seeds(stats)
     if seeds is None:
         return entry
@@ -133,7 +138,7 @@ def pair(slow: Path, fast: Path) -> dict:
     keep["d_c"] = {k: _r(v) for k, v in cmp["d_c"].items()}
     return {**out, "rows": len(diff),
             "peak_difference_slow_minus_fast": [_r(x, 3) for x in diff], "mean": _r(diff.mean(), 3),
-            "sem": _r(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else None,
+            "sem": _sem(diff),
             "compare_stats(reference=fast, other=slow)": keep}
 
 
@@ -184,8 +189,9 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str):
 
 def _describe(path: Path) -> dict:
     params = json.loads(read_stats(path)["attrs"]["params_json"])
+    device = params.get("device", "?")
     return {"R": params.get("radius"), "a": params.get("adhesion"), "outlines": params.get("contact_outlines", "rest"),
-            "device": {"cpu": "CPU"}.get(params.get("device"), params.get("device", "?")), "seed": params.get("seed"), "delta": params.get("delta")}
+            "device": "CPU" if device == "cpu" else device, "seed": params.get("seed"), "delta": params.get("delta")}
 
 
 def main(argv=None):

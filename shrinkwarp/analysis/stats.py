@@ -197,8 +197,9 @@ def write_stats(analysis: Analysis, path, *, relative_sources: bool = False) -> 
 
     sources = [recorded(p) for p in run.paths]
     # a pooled run names its diverged realisations "path:name"
-    excluded = [recorded(e.rsplit(":", 1)[0]) + ":" + e.rsplit(":", 1)[1] if len(run.paths) > 1 else e
-                for e in run.excluded]
+    excluded = list(run.excluded)
+    if len(run.paths) > 1:
+        excluded = [f"{recorded(file)}:{name}" for file, _, name in (e.rpartition(":") for e in excluded)]
     with atomic_h5(path, STATS_FORMAT, STATS_VERSION) as f:
         f.attrs["source"] = recorded(run.path)
         f.attrs["sources_json"] = json.dumps(sources)
