@@ -8,7 +8,7 @@ identified by lattice seed) -> a JSON summary and a figure of the peaks of <M_av
 
 Per rate: the pooled d_c with its bootstrap error, each realisation's peak of <M_av> on the damage
 grid, their mean and standard error. Per pair of neighbouring rates (and the slowest and fastest
-rates with as many realisations as the most): the paired differences of the peaks on their common
+rates with as many realisations as the most, and any ``--pair SLOW:FAST``): the paired differences of the peaks on their common
 lattices and ``compare_stats`` (reference: the faster rate); a pair that cannot be compared gets
 its reason. Each realisation's steps, final shrinkage, shrinkage at its peak and wall time are read
 from its run file where that is here (``resolve_source``); where it is not, the row of the summary
@@ -194,6 +194,18 @@ def _describe(path: Path) -> dict:
             "device": "CPU" if device == "cpu" else device, "seed": params.get("seed"), "delta": params.get("delta")}
 
 
+def _index_of_rate(rates: list, text: str, spec: str) -> int:
+    try:
+        rate = float(text)
+    except ValueError:
+        raise SystemExit(f"rate_study: --pair {spec}: {text!r} is not a rate") from None
+    for i, e in enumerate(rates):
+        if math.isclose(e["rate"], rate, rel_tol=1e-9):
+            return i
+    known = ", ".join(f"{e['rate']:g}" for e in rates)
+    raise SystemExit(f"rate_study: --pair {spec}: no statistics file at rate {rate:g} (rates: {known})")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("stats", type=Path, nargs="+", help="statistics files, one per rate")
@@ -203,6 +215,8 @@ def main(argv=None):
     ap.add_argument("--plot", type=Path, default=None, help="the figure (PNG)")
     ap.add_argument("--title", default=None, help="the figure's title (default: R, adhesion, outlines, device)")
     ap.add_argument("--what", default=None, help="the summary's description (default: from the parameters)")
+    ap.add_argument("--pair", action="append", default=[], metavar="SLOW:FAST",
+                    help="compare these two rates as well (repeatable), e.g. 1e-5:4e-5")
     args = ap.parse_args(argv)
     names = [p.name for p in args.stats]
     if len(set(names)) < len(names):
@@ -219,6 +233,15 @@ def main(argv=None):
     full = [i for i, e in enumerate(rates) if e["K"] == max(x["K"] for x in rates)]
     if len(full) >= 2 and (full[0], full[-1]) not in pairs:
         pairs.append((full[0], full[-1]))
+    for spec in args.pair:
+        slow, sep, fast = spec.partition(":")
+        if not sep:
+            raise SystemExit(f"rate_study: --pair {spec}: give two rates as SLOW:FAST")
+        i, j = _index_of_rate(rates, slow, spec), _index_of_rate(rates, fast, spec)
+        if rates[i]["rate"] >= rates[j]["rate"]:
+            raise SystemExit(f"rate_study: --pair {spec}: the slower rate comes first (SLOW:FAST)")
+        if (i, j) not in pairs:
+            pairs.append((i, j))
     d = _describe(args.stats[0])
     what = args.what or (f"D_s/<D_b> = {d['a']:g}, R = {d['R']:g}, seed {d['seed']}, delta {d['delta']:g}, "
                          f"{d['outlines']} outlines, the defaults but the rate; peak of <M_av> per realisation "

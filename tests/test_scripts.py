@@ -412,3 +412,23 @@ def test_rate_study_script(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["rate_study.py", str(slow_stats), str(copy), "--out", str(out)])
     with pytest.raises(SystemExit, match="both at rate 0.0002"):
         runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
+    # a third rate on three lattices: the only file of its K, so no full-K pair; compared when asked for
+    third_run, third_stats = tmp_path / "third.h5", tmp_path / "third_stats.h5"
+    assert cli.main(["run", *common, "--samples", "3", "--rate", "8e-4", "-o", str(third_run)]) == 0
+    assert cli.main(["analyze", str(third_run), "-o", str(third_stats), *analyze]) == 0
+    three = [str(slow_stats), str(fast_stats), str(third_stats)]
+    _run(SCRIPTS / "rate_study.py", [*three, "--out", str(out)], capsys, monkeypatch)
+    assert [(p["slow"], p["fast"]) for p in json.loads(out.read_text())["pairs"]] == [(2e-4, 4e-4), (4e-4, 8e-4)]
+    _run(SCRIPTS / "rate_study.py", [*three, "--out", str(out), "--pair", "2e-4:8e-4", "--pair", "2e-4:4e-4"],
+         capsys, monkeypatch)
+    summary = json.loads(out.read_text())
+    pairs, third = summary["pairs"], summary["rates"][2]
+    assert [(p["slow"], p["fast"]) for p in pairs] == [(2e-4, 4e-4), (4e-4, 8e-4), (2e-4, 8e-4)]
+    assert third["K"] == 3 and pairs[2]["rows"] == 2  # realisations 0 and 1, in the faster file's order
+    assert pairs[2]["peak_difference_slow_minus_fast"] == [
+        round(slow["peaks_per_realisation"][k] - third["peaks_per_realisation"][k], 3) for k in range(2)]
+    for bad, why in (("8e-4:2e-4", "slower rate comes first"), ("1e-3:2e-4", "no statistics file at rate 0.001"),
+                     ("2e-4", "as SLOW:FAST"), ("slow:8e-4", "'slow' is not a rate")):
+        monkeypatch.setattr(sys, "argv", ["rate_study.py", *three, "--out", str(out), "--pair", bad])
+        with pytest.raises(SystemExit, match=why):
+            runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
