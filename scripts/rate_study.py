@@ -1,10 +1,15 @@
-"""The shrinking rate on the same lattices, realisation by realisation (issue 6, item 2).
+"""The shrinking rate on the same lattices, realisation by realisation (issue 6, items 2 and 3).
 
 Statistics files of one parameter set at several rates (one file per rate, its realisations
 identified by lattice seed) -> a JSON summary and a figure of the peaks of <M_av> against the rate:
 
     python scripts/rate_study.py a_rate5e-06_stats.h5 a_rate1e-05_stats.h5 a_rate2e-05_stats.h5 \\
         --rest ../validation_R30_K20/a0p08_rate1e-05_stats.h5 --out rate_summary.json --plot rate_peaks.png
+
+``--param damping`` (or any other parameter of ``Params``) does the same for files that differ in
+that parameter instead: the summary's list is then ``values`` and a pair's ends ``low`` and ``high``
+(for the rate: ``rates``, ``slow`` and ``fast``). Parameters other than the one studied that differ
+between the files are named on stderr.
 
 Per rate: the pooled d_c with its bootstrap error, each realisation's peak of <M_av> on the damage
 grid, their mean and standard error. Per pair of neighbouring rates (and the slowest and fastest
@@ -45,8 +50,19 @@ def _sem(x: np.ndarray):
     return _r(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else None
 
 
-def _rate(stats: dict) -> float:
-    return json.loads(stats["attrs"]["params_json"])["rate"]
+# what the summary calls the list of files, and the two ends of a pair (the reference is the higher value)
+_WORDS = {"rate": ("rates", "slow", "fast")}
+_AXIS = {"rate": "shrinking rate s (strain per unit time)", "damping": "damping gamma"}
+# parameters that may differ between the files of one study
+_BOOKKEEPING = {"samples", "first_sample", "device", "chunk_steps", "snapshot_damages", "on_divergence"}
+
+
+def _words(param: str) -> tuple[str, str, str]:
+    return _WORDS.get(param, ("values", "low", "high"))
+
+
+def _value(stats: dict, param: str) -> float:
+    return json.loads(stats["attrs"]["params_json"])[param]
 
 
 def peaks(stats: dict) -> np.ndarray:
@@ -77,14 +93,14 @@ def run_details(path: Path, peak_by_seed: dict) -> dict:
     return out
 
 
-def summarise(path: Path, previous: dict) -> dict:
+def summarise(path: Path, previous: dict, param: str = "rate") -> dict:
     stats = read_stats(path)
     params = json.loads(stats["attrs"]["params_json"])
-    if "rate" not in params:
-        raise SystemExit(f"{path}: its parameters record no rate")
+    if params.get(param) is None:
+        raise SystemExit(f"{path}: its parameters record no {param}")
     p = peaks(stats)
     crit = stats["critical"]
-    entry = {"rate": params["rate"], "stats": path.name, "K": len(p), "d_c": _r(crit["d_c"]),
+    entry = {param: params[param], "stats": path.name, "K": len(p), "d_c": _r(crit["d_c"]),
              "d_c_err": _r(crit["d_c_err"]), "peaks_per_realisation": [_r(x, 3) for x in p],
              "peaks_mean": _r(p.mean(), 3), "peaks_sem": _sem(p)}
     seeds = realisation_seeds(stats)
@@ -120,9 +136,11 @@ def summarise(path: Path, previous: dict) -> dict:
     return entry
 
 
-def pair(slow: Path, fast: Path) -> dict:
+def pair(slow: Path, fast: Path, param: str = "rate") -> dict:
+    """``slow`` (the lower value of ``param``) against ``fast`` (the higher one, the reference)."""
+    _, lo, hi = _words(param)
     a, b = read_stats(fast), read_stats(slow)
-    out = {"slow": _rate(b), "fast": _rate(a)}
+    out = {lo: _value(b, param), hi: _value(a, param)}
     rows = common_realisations(a, b)
     if rows is None:
         return {**out, "error": f"{slow.name} and {fast.name} cannot be paired (no lattice seeds in common, "
@@ -137,48 +155,48 @@ def pair(slow: Path, fast: Path) -> dict:
         keep[name] = {k: _r(cmp[name][k]) for k in ("p_value", "within_2", "median_z")}
     keep["d_c"] = {k: _r(v) for k, v in cmp["d_c"].items()}
     return {**out, "rows": len(diff),
-            "peak_difference_slow_minus_fast": [_r(x, 3) for x in diff], "mean": _r(diff.mean(), 3),
+            f"peak_difference_{lo}_minus_{hi}": [_r(x, 3) for x in diff], "mean": _r(diff.mean(), 3),
             "sem": _sem(diff),
-            "compare_stats(reference=fast, other=slow)": keep}
+            f"compare_stats(reference={hi}, other={lo})": keep}
 
 
-def plot(summary: dict, rest: dict | None, path: Path, title: str):
+def plot(summary: dict, rest: dict | None, path: Path, title: str, param: str = "rate"):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rates = summary["rates"]
+    rates = summary[_words(param)[0]]
     full = max(e["K"] for e in rates)
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=100)
     by_seed: dict[int, list] = {}  # one grey line per lattice (per row where no seeds are recorded)
     for e in rates:
         for k, pk in enumerate(e["peaks_per_realisation"]):
-            by_seed.setdefault(e["lattice_seeds"][k] if "lattice_seeds" in e else k, []).append((e["rate"], pk))
+            by_seed.setdefault(e["lattice_seeds"][k] if "lattice_seeds" in e else k, []).append((e[param], pk))
     for pts in by_seed.values():
         x, y = zip(*sorted(pts))
         ax.plot(x, y, ".-", color="0.7", lw=0.9, ms=4, zorder=1)
     fulls = [e for e in rates if e["K"] == full]
-    ax.errorbar([e["rate"] for e in fulls], [e["peaks_mean"] for e in fulls], [e["peaks_sem"] for e in fulls],
+    ax.errorbar([e[param] for e in fulls], [e["peaks_mean"] for e in fulls], [e["peaks_sem"] for e in fulls],
                 fmt="o-", color="C3", capsize=3, zorder=3, label=f"mean of the {full} realisations' peaks (+- s.e.)")
     partial = [e for e in rates if e["K"] < full]
     if partial:
-        ax.errorbar([e["rate"] for e in partial], [e["peaks_mean"] for e in partial],
+        ax.errorbar([e[param] for e in partial], [e["peaks_mean"] for e in partial],
                     [e["peaks_sem"] or 0 for e in partial], fmt="o", mfc="none", color="C3", capsize=3, zorder=3,
                     label="mean of the peaks where fewer ran")
-    note = "; at " + ", ".join(f"{e['rate']:g}: K = {e['K']}" + (", no bar" if e["K"] <= 2 else "")
+    note = "; at " + ", ".join(f"{e[param]:g}: K = {e['K']}" + (", no bar" if e["K"] <= 2 else "")
                                for e in partial) if partial else ""
     for e in rates:
         err = e["d_c_err"] if e["K"] > 2 else None  # a bootstrap over two realisations takes two values
-        ax.errorbar(e["rate"] * 1.06, e["d_c"], err, fmt="s", mfc="none", color="C0", capsize=3, zorder=2,
+        ax.errorbar(e[param] * 1.06, e["d_c"], err, fmt="s", mfc="none", color="C0", capsize=3, zorder=2,
                     label=f"pooled d_c (bootstrap{note})" if e is rates[0] else None)
     if rest is not None:
-        ax.errorbar(rest["rate"] * 0.9, rest["d_c"], rest["d_c_err"], fmt="D", mfc="none", color="0.3", capsize=3,
+        ax.errorbar(rest[param] * 0.9, rest["d_c"], rest["d_c_err"], fmt="D", mfc="none", color="0.3", capsize=3,
                     label=rest["label"])
     ax.set_xscale("log")
-    ax.set_xticks([e["rate"] for e in rates], [f"{e['rate']:g}" for e in rates])
+    ax.set_xticks([e[param] for e in rates], [f"{e[param]:g}" for e in rates])
     ax.minorticks_off()
-    ax.set_xlabel("shrinking rate s (strain per unit time)")
+    ax.set_xlabel(_AXIS.get(param, param))
     ax.set_ylabel(r"$d_c$ (peak of $\langle M_{av}\rangle$)")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
@@ -194,21 +212,32 @@ def _describe(path: Path) -> dict:
             "device": "CPU" if device == "cpu" else device, "seed": params.get("seed"), "delta": params.get("delta")}
 
 
-def _index_of_rate(rates: list, text: str, spec: str) -> int:
+def _index_of(rates: list, param: str, text: str, spec: str) -> int:
     try:
-        rate = float(text)
+        value = float(text)
     except ValueError:
-        raise SystemExit(f"rate_study: --pair {spec}: {text!r} is not a rate") from None
+        raise SystemExit(f"rate_study: --pair {spec}: {text!r} is not a number") from None
     for i, e in enumerate(rates):
-        if math.isclose(e["rate"], rate, rel_tol=1e-9):
+        if math.isclose(e[param], value, rel_tol=1e-9):
             return i
-    known = ", ".join(f"{e['rate']:g}" for e in rates)
-    raise SystemExit(f"rate_study: --pair {spec}: no statistics file at rate {rate:g} (rates: {known})")
+    known = ", ".join(f"{e[param]:g}" for e in rates)
+    raise SystemExit(f"rate_study: --pair {spec}: no statistics file at {param} {value:g} ({known})")
+
+
+def _differing(paths: list[Path], param: str) -> dict:
+    """Parameters other than ``param`` (and bookkeeping) that are not the same in every file."""
+    def canonical(v):  # 30 and 30.0 are one radius
+        return json.dumps(float(v) if isinstance(v, int) and not isinstance(v, bool) else v)
+
+    params = [json.loads(read_stats(p)["attrs"]["params_json"]) for p in paths]
+    seen = {k: sorted({canonical(p.get(k)) for p in params}) for k in set().union(*params) - _BOOKKEEPING - {param}}
+    return {k: v for k, v in sorted(seen.items()) if len(v) > 1}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stats", type=Path, nargs="+", help="statistics files, one per rate")
+    ap.add_argument("stats", type=Path, nargs="+", help="statistics files, one per rate (per value of --param)")
+    ap.add_argument("--param", default="rate", help="the parameter that differs between the files (default: rate)")
     ap.add_argument("--rest", type=Path, default=None, help="a reference statistics file drawn as one point")
     ap.add_argument("--rest-label", default=None, help="its legend (default: its outlines, K and rate)")
     ap.add_argument("--out", type=Path, required=True, help="the JSON summary")
@@ -216,18 +245,23 @@ def main(argv=None):
     ap.add_argument("--title", default=None, help="the figure's title (default: R, adhesion, outlines, device)")
     ap.add_argument("--what", default=None, help="the summary's description (default: from the parameters)")
     ap.add_argument("--pair", action="append", default=[], metavar="SLOW:FAST",
-                    help="compare these two rates as well (repeatable), e.g. 1e-5:4e-5")
+                    help="compare these two rates (values) as well (repeatable), e.g. 1e-5:4e-5")
     args = ap.parse_args(argv)
     names = [p.name for p in args.stats]
     if len(set(names)) < len(names):
         raise SystemExit("rate_study: statistics files of the same name (the summary names them by file name)")
+    param = args.param
+    listed = _words(param)[0]
     previous = {}
     if args.out.is_file():
-        previous = {e["stats"]: e for e in json.loads(args.out.read_text()).get("rates", [])}
-    entries = sorted(((summarise(p, previous), p) for p in args.stats), key=lambda ep: ep[0]["rate"])
+        previous = {e["stats"]: e for e in json.loads(args.out.read_text()).get(listed, [])}
+    entries = sorted(((summarise(p, previous, param), p) for p in args.stats), key=lambda ep: ep[0][param])
     for (e1, p1), (e2, p2) in itertools.pairwise(entries):
-        if e1["rate"] == e2["rate"]:
-            raise SystemExit(f"rate_study: {p1} and {p2} are both at rate {e1['rate']:g}: one statistics file per rate")
+        if e1[param] == e2[param]:
+            raise SystemExit(f"rate_study: {p1} and {p2} are both at {param} {e1[param]:g}: one statistics file "
+                             f"per {param}")
+    for key, values in _differing(args.stats, param).items():
+        print(f"rate_study: warning: {key} differs between the files: {', '.join(values)}", file=sys.stderr)
     rates = [e for e, _ in entries]
     pairs = [(i, i + 1) for i in range(len(entries) - 1)]
     full = [i for i, e in enumerate(rates) if e["K"] == max(x["K"] for x in rates)]
@@ -237,33 +271,34 @@ def main(argv=None):
         slow, sep, fast = spec.partition(":")
         if not sep:
             raise SystemExit(f"rate_study: --pair {spec}: give two rates as SLOW:FAST")
-        i, j = _index_of_rate(rates, slow, spec), _index_of_rate(rates, fast, spec)
-        if rates[i]["rate"] >= rates[j]["rate"]:
-            raise SystemExit(f"rate_study: --pair {spec}: the slower rate comes first (SLOW:FAST)")
+        i, j = _index_of(rates, param, slow, spec), _index_of(rates, param, fast, spec)
+        if rates[i][param] >= rates[j][param]:
+            raise SystemExit(f"rate_study: --pair {spec}: the lower value comes first (SLOW:FAST)")
         if (i, j) not in pairs:
             pairs.append((i, j))
     d = _describe(args.stats[0])
     what = args.what or (f"D_s/<D_b> = {d['a']:g}, R = {d['R']:g}, seed {d['seed']}, delta {d['delta']:g}, "
-                         f"{d['outlines']} outlines, the defaults but the rate; peak of <M_av> per realisation "
+                         f"{d['outlines']} outlines, the defaults but the {param}; peak of <M_av> per realisation "
                          "(in each statistics file's row order, lattice_seeds) and the pooled d_c with its bootstrap "
                          "error")
-    summary = {"what": what, "rates": rates, "pairs": [pair(entries[i][1], entries[j][1]) for i, j in pairs]}
+    summary = {"what": what, listed: rates, "pairs": [pair(entries[i][1], entries[j][1], param) for i, j in pairs]}
     args.out.write_text(json.dumps(summary, indent=1) + "\n")
     print(f"wrote {args.out}")
+    _, lo, hi = _words(param)
     for entry in summary["pairs"]:
         if "error" in entry:
-            print(f"rate_study: pair {entry['slow']:g} / {entry['fast']:g}: {entry['error']}", file=sys.stderr)
+            print(f"rate_study: pair {entry[lo]:g} / {entry[hi]:g}: {entry['error']}", file=sys.stderr)
     if args.plot:
         rest = None
         if args.rest:
             r = read_stats(args.rest)
             rp = json.loads(r["attrs"]["params_json"])
             label = args.rest_label or (f"{rp.get('contact_outlines', 'rest')} outlines, K = {r['attrs']['samples']}, "
-                                        f"rate {rp['rate']:g}")
-            rest = {"rate": rp["rate"], "d_c": r["critical"]["d_c"], "d_c_err": r["critical"]["d_c_err"], "label": label}
+                                        f"{param} {rp[param]:g}")
+            rest = {param: rp[param], "d_c": r["critical"]["d_c"], "d_c_err": r["critical"]["d_c_err"], "label": label}
         title = args.title or (f"R = {d['R']:g}, D_s/<D_b> = {d['a']:g}, {d['outlines']} outlines ({d['device']}); "
                                "grey: one lattice")
-        plot(summary, rest, args.plot, title)
+        plot(summary, rest, args.plot, title, param)
         print(f"wrote {args.plot}")
 
 

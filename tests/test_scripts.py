@@ -427,8 +427,41 @@ def test_rate_study_script(tmp_path, capsys, monkeypatch):
     assert third["K"] == 3 and pairs[2]["rows"] == 2  # realisations 0 and 1, in the faster file's order
     assert pairs[2]["peak_difference_slow_minus_fast"] == [
         round(slow["peaks_per_realisation"][k] - third["peaks_per_realisation"][k], 3) for k in range(2)]
-    for bad, why in (("8e-4:2e-4", "slower rate comes first"), ("1e-3:2e-4", "no statistics file at rate 0.001"),
-                     ("2e-4", "as SLOW:FAST"), ("slow:8e-4", "'slow' is not a rate")):
+    for bad, why in (("8e-4:2e-4", "lower value comes first"), ("1e-3:2e-4", "no statistics file at rate 0.001"),
+                     ("2e-4", "as SLOW:FAST"), ("slow:8e-4", "'slow' is not a number")):
         monkeypatch.setattr(sys, "argv", ["rate_study.py", *three, "--out", str(out), "--pair", bad])
         with pytest.raises(SystemExit, match=why):
             runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
+
+
+def test_rate_study_of_another_parameter(tmp_path, capsys, monkeypatch):
+    """--param damping: files that differ in the damping, paired by lattice seed, the list and the
+    pair's ends named for a parameter that is not the rate; another parameter that differs is named."""
+    from shrinkwarp import cli
+
+    common = ["--radius", "5", "--samples", "2", "--d-max", "0.4", "--eps-max", "0.1", "--snapshot-damages", "",
+              "--device", "cpu", "--no-plot", "--quiet"]
+    stats = {}
+    for gamma, rate in ((0.1, "2e-4"), (0.2, "2e-4"), (0.4, "4e-4")):
+        run, stats[gamma] = tmp_path / f"g{gamma}.h5", tmp_path / f"g{gamma}_stats.h5"
+        assert cli.main(["run", *common, "--damping", str(gamma), "--rate", rate, "-o", str(run)]) == 0
+        assert cli.main(["analyze", str(run), "-o", str(stats[gamma]), "--step", "0.005", "--bootstrap", "10",
+                         "--no-plot"]) == 0
+    out, png = tmp_path / "damping.json", tmp_path / "damping.png"
+
+    def study(*argv):  # the script's stderr
+        monkeypatch.setattr(sys, "argv", ["rate_study.py", *map(str, argv), "--param", "damping", "--out", str(out)])
+        runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
+        return capsys.readouterr().err
+
+    capsys.readouterr()
+    assert "differs" not in study(stats[0.2], stats[0.1], "--rest", stats[0.1], "--plot", png)  # the damping only
+    summary = json.loads(out.read_text())
+    assert "rates" not in summary and [e["damping"] for e in summary["values"]] == [0.1, 0.2]
+    (p,) = summary["pairs"]
+    assert (p["low"], p["high"], p["rows"]) == (0.1, 0.2, 2) and "the defaults but the damping" in summary["what"]
+    low, high = summary["values"]
+    assert p["peak_difference_low_minus_high"] == [
+        round(a - b, 3) for a, b in zip(low["peaks_per_realisation"], high["peaks_per_realisation"])]
+    assert p["compare_stats(reference=high, other=low)"]["paired"] and png.stat().st_size > 10_000
+    assert "warning: rate differs between the files: 0.0002, 0.0004" in study(stats[0.1], stats[0.4])
