@@ -6,19 +6,20 @@ identified by lattice seed) -> a JSON summary and a figure of the peaks of <M_av
     python scripts/rate_study.py a_rate5e-06_stats.h5 a_rate1e-05_stats.h5 a_rate2e-05_stats.h5 \\
         --rest ../validation_R30_K20/a0p08_rate1e-05_stats.h5 --out rate_summary.json --plot rate_peaks.png
 
-``--param damping`` (or any other parameter of ``Params``) does the same for files that differ in
-that parameter instead: the summary's list is then ``values`` and a pair's ends ``low`` and ``high``
-(for the rate: ``rates``, ``slow`` and ``fast``). Parameters other than the one studied that differ
-between the files are named on stderr.
+``--param damping`` (or any other numeric parameter of ``Params``) does the same for files that
+differ in that parameter instead: the summary's list is then ``values`` and a pair's ends ``low``
+and ``high`` (for the rate: ``rates``, ``slow`` and ``fast``). Parameters other than the one
+studied that differ between the files are named on stderr.
 
 Per rate: the pooled d_c with its bootstrap error, each realisation's peak of <M_av> on the damage
 grid, their mean and standard error. Per pair of neighbouring rates (and the slowest and fastest
-rates with as many realisations as the most, and any ``--pair SLOW:FAST``): the paired differences of the peaks on their common
-lattices and ``compare_stats`` (reference: the faster rate); a pair that cannot be compared gets
-its reason. Each realisation's steps, final shrinkage, shrinkage at its peak and wall time are read
-from its run file where that is here (``resolve_source``); where it is not, the row of the summary
-being replaced (``--out``, same statistics file name, same lattice seed and peak) is kept, and
-lattice seeds with neither are listed under ``realisations_missing``.
+rates with as many realisations as the most, and any ``--pair SLOW:FAST``): the paired differences
+of the peaks on their common lattices and ``compare_stats`` (reference: the faster rate); a pair
+that cannot be compared gets its reason. Each realisation's steps, final shrinkage, shrinkage at
+its peak and wall time are read from its run file where that is here (``resolve_source``); where
+it is not, the row of the summary being replaced (``--out``, same statistics file name, same
+lattice seed and peak) is kept, and lattice seeds with neither are listed under
+``realisations_missing``.
 """
 
 from __future__ import annotations
@@ -96,8 +97,9 @@ def run_details(path: Path, peak_by_seed: dict) -> dict:
 def summarise(path: Path, previous: dict, param: str = "rate") -> dict:
     stats = read_stats(path)
     params = json.loads(stats["attrs"]["params_json"])
-    if params.get(param) is None:
-        raise SystemExit(f"{path}: its parameters record no {param}")
+    value = params.get(param)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SystemExit(f"{path}: its parameters record no number for {param} ({value!r})")
     p = peaks(stats)
     crit = stats["critical"]
     entry = {param: params[param], "stats": path.name, "K": len(p), "d_c": _r(crit["d_c"]),
@@ -193,7 +195,8 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str, param: str = 
     if rest is not None:
         ax.errorbar(rest[param] * 0.9, rest["d_c"], rest["d_c_err"], fmt="D", mfc="none", color="0.3", capsize=3,
                     label=rest["label"])
-    ax.set_xscale("log")
+    if all(e[param] > 0 for e in rates):
+        ax.set_xscale("log")
     ax.set_xticks([e[param] for e in rates], [f"{e[param]:g}" for e in rates])
     ax.minorticks_off()
     ax.set_xlabel(_AXIS.get(param, param))

@@ -437,6 +437,8 @@ def test_rate_study_script(tmp_path, capsys, monkeypatch):
 def test_rate_study_of_another_parameter(tmp_path, capsys, monkeypatch):
     """--param damping: files that differ in the damping, paired by lattice seed, the list and the
     pair's ends named for a parameter that is not the rate; another parameter that differs is named."""
+    import pytest
+
     from shrinkwarp import cli
 
     common = ["--radius", "5", "--samples", "2", "--d-max", "0.4", "--eps-max", "0.1", "--snapshot-damages", "",
@@ -465,3 +467,6 @@ def test_rate_study_of_another_parameter(tmp_path, capsys, monkeypatch):
         round(a - b, 3) for a, b in zip(low["peaks_per_realisation"], high["peaks_per_realisation"])]
     assert p["compare_stats(reference=high, other=low)"]["paired"] and png.stat().st_size > 10_000
     assert "warning: rate differs between the files: 0.0002, 0.0004" in study(stats[0.1], stats[0.4])
+    monkeypatch.setattr(sys, "argv", ["rate_study.py", str(stats[0.1]), "--param", "contact_outlines", "--out", str(out)])
+    with pytest.raises(SystemExit, match="no number for contact_outlines"):  # a study needs numbers
+        runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
