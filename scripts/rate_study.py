@@ -62,8 +62,9 @@ def _words(param: str) -> tuple[str, str, str]:
     return _WORDS.get(param, ("values", "low", "high"))
 
 
-def _value(stats: dict, param: str) -> float:
-    return json.loads(stats["attrs"]["params_json"])[param]
+def _params(stats: dict) -> dict:
+    """The parameters a statistics file (as ``read_stats`` gives it) records."""
+    return json.loads(stats["attrs"]["params_json"])
 
 
 def peaks(stats: dict) -> np.ndarray:
@@ -96,13 +97,12 @@ def run_details(path: Path, peak_by_seed: dict) -> dict:
 
 def summarise(path: Path, previous: dict, param: str = "rate") -> dict:
     stats = read_stats(path)
-    params = json.loads(stats["attrs"]["params_json"])
-    value = params.get(param)
+    value = _params(stats).get(param)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise SystemExit(f"{path}: its parameters record no number for {param} ({value!r})")
     p = peaks(stats)
     crit = stats["critical"]
-    entry = {param: params[param], "stats": path.name, "K": len(p), "d_c": _r(crit["d_c"]),
+    entry = {param: value, "stats": path.name, "K": len(p), "d_c": _r(crit["d_c"]),
              "d_c_err": _r(crit["d_c_err"]), "peaks_per_realisation": [_r(x, 3) for x in p],
              "peaks_mean": _r(p.mean(), 3), "peaks_sem": _sem(p)}
     seeds = realisation_seeds(stats)
@@ -142,7 +142,7 @@ def pair(slow: Path, fast: Path, param: str = "rate") -> dict:
     """``slow`` (the lower value of ``param``) against ``fast`` (the higher one, the reference)."""
     _, lo, hi = _words(param)
     a, b = read_stats(fast), read_stats(slow)
-    out = {lo: _value(b, param), hi: _value(a, param)}
+    out = {lo: _params(b)[param], hi: _params(a)[param]}
     rows = common_realisations(a, b)
     if rows is None:
         return {**out, "error": f"{slow.name} and {fast.name} cannot be paired (no lattice seeds in common, "
@@ -209,7 +209,7 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str, param: str = 
 
 
 def _describe(path: Path) -> dict:
-    params = json.loads(read_stats(path)["attrs"]["params_json"])
+    params = _params(read_stats(path))
     device = params.get("device", "?")
     return {"R": params.get("radius"), "a": params.get("adhesion"), "outlines": params.get("contact_outlines", "rest"),
             "device": "CPU" if device == "cpu" else device, "seed": params.get("seed"), "delta": params.get("delta")}
@@ -232,7 +232,7 @@ def _differing(paths: list[Path], param: str) -> dict:
     def canonical(v):  # 30 and 30.0 are one radius
         return json.dumps(float(v) if isinstance(v, int) and not isinstance(v, bool) else v)
 
-    params = [json.loads(read_stats(p)["attrs"]["params_json"]) for p in paths]
+    params = [_params(read_stats(p)) for p in paths]
     seen = {k: sorted({canonical(p.get(k)) for p in params}) for k in set().union(*params) - _BOOKKEEPING - {param}}
     return {k: v for k, v in sorted(seen.items()) if len(v) > 1}
 
@@ -254,7 +254,7 @@ def main(argv=None):
     if len(set(names)) < len(names):
         raise SystemExit("rate_study: statistics files of the same name (the summary names them by file name)")
     param = args.param
-    listed = _words(param)[0]
+    listed, lo, hi = _words(param)
     previous = {}
     if args.out.is_file():
         previous = {e["stats"]: e for e in json.loads(args.out.read_text()).get(listed, [])}
@@ -287,7 +287,6 @@ def main(argv=None):
     summary = {"what": what, listed: rates, "pairs": [pair(entries[i][1], entries[j][1], param) for i, j in pairs]}
     args.out.write_text(json.dumps(summary, indent=1) + "\n")
     print(f"wrote {args.out}")
-    _, lo, hi = _words(param)
     for entry in summary["pairs"]:
         if "error" in entry:
             print(f"rate_study: pair {entry[lo]:g} / {entry[hi]:g}: {entry['error']}", file=sys.stderr)
@@ -295,7 +294,7 @@ def main(argv=None):
         rest = None
         if args.rest:
             r = read_stats(args.rest)
-            rp = json.loads(r["attrs"]["params_json"])
+            rp = _params(r)
             label = args.rest_label or (f"{rp.get('contact_outlines', 'rest')} outlines, K = {r['attrs']['samples']}, "
                                         f"{param} {rp[param]:g}")
             rest = {param: rp[param], "d_c": r["critical"]["d_c"], "d_c_err": r["critical"]["d_c_err"], "label": label}
