@@ -85,20 +85,18 @@ class Inventory:
     notes: list = field(default_factory=list)
 
 
-def _text(value):
-    return value.decode() if isinstance(value, bytes) else str(value)
-
-
 def classify_h5(path: Path, *, explicit: bool) -> FileInfo | None:
     """A run or statistics file's description; None (with explicit=False) for what is not ours."""
     import h5py
 
+    from shrinkwarp.io import attr_text
+
     try:
         with h5py.File(path, "r") as f:
-            fmt = _text(f.attrs.get("format", ""))
+            fmt = attr_text(f.attrs.get("format", ""))
             complete = bool(f.attrs.get("complete", False))
-            params_json = _text(f.attrs.get("params_json", "{}"))
-            mode = _text(f.attrs.get("mode" if fmt == "shrinkwarp.run" else "source_mode", "simulation"))
+            params_json = attr_text(f.attrs.get("params_json", "{}"))
+            mode = attr_text(f.attrs.get("mode" if fmt == "shrinkwarp.run" else "source_mode", "simulation"))
             if fmt == "shrinkwarp.run":
                 samples = len(f["realisations"]) if "realisations" in f else 0
                 sources = frozenset()
@@ -106,7 +104,7 @@ def classify_h5(path: Path, *, explicit: bool) -> FileInfo | None:
                 samples = int(f.attrs.get("samples", 0))
                 src = f.attrs.get("sources_json")
                 # sources_json lists every pooled run file; older files name their one source
-                src = json.loads(_text(src)) if src is not None else [_text(f.attrs.get("source", ""))]
+                src = json.loads(attr_text(src)) if src is not None else [attr_text(f.attrs.get("source", ""))]
                 sources = frozenset(src)
     except OSError:
         if explicit:
@@ -434,8 +432,9 @@ def _source_run(point: Point):
     if point.runs:
         return point.runs[0]
     from shrinkwarp.analysis.stats import resolve_source
+    from shrinkwarp.io import attr_text
 
-    text = _text(point.stats["attrs"].get("source", ""))
+    text = attr_text(point.stats["attrs"].get("source", ""))
     src = resolve_source(point.stats_path, text, point.stats["attrs"]) if text else None
     return src if src is not None and src.is_file() else None
 

@@ -319,7 +319,7 @@ class Pattern:
 
 def read_pattern(path, realisation: int = 0) -> Pattern:
     """Read realisation number ``realisation`` (position in the file, 0 = first) of a run file."""
-    from .io import RunFileError, open_run
+    from .io import RunFileError, attr_text, open_run
 
     with open_run(path) as f:
         names = sorted(f.get("realisations", {}))
@@ -340,8 +340,7 @@ def read_pattern(path, realisation: int = 0) -> Pattern:
             return default
 
         n = len(read(lat, "cell_area"))
-        mode = f.attrs.get("mode", "simulation")
-        mode = mode.decode() if isinstance(mode, bytes) else str(mode)
+        mode = attr_text(f.attrs.get("mode", "simulation"))
         return Pattern(
             cell_centroid=read(lat, "cell_centroid"),
             cell_vertex_start=read(lat, "cell_vertex_start"),

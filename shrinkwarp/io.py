@@ -34,7 +34,16 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "RealisationResult", "write_run", "RunFileError", "open_checked", "open_run"]
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "RealisationResult",
+    "write_run",
+    "RunFileError",
+    "attr_text",
+    "open_checked",
+    "open_run",
+]
 
 FORMAT = "shrinkwarp.run"
 FORMAT_VERSION = 1
@@ -231,6 +240,11 @@ def write_run(path, *, params: dict, attrs: dict, realisations: list[Realisation
                     values = np.asarray(values)
                     h.create_dataset(name, data=values, compression="gzip" if values.size > 64 else None)
     return path
+
+
+def attr_text(value) -> str:
+    """An HDF5 string attribute as ``str`` (h5py gives ``bytes`` for fixed-length strings)."""
+    return value.decode() if isinstance(value, bytes) else str(value)
 
 
 def open_checked(path, fmt: str, what: str):

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..io import RunFileError, atomic_h5, open_checked
+from ..io import RunFileError, atomic_h5, attr_text, open_checked
 from .ensemble import CURVES, critical_damage, ensemble_curves
 from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_runs
@@ -260,14 +260,10 @@ def resolve_source(stats_path, source, attrs) -> Path:
     recorded (an older file's relative names, cut by hand, are relative to where its runs were
     made, the folder the caller works in)."""
     source = Path(source)
-    if source.is_absolute() or _text(attrs.get("sources_relative_to", "")) != "statistics folder":
+    if source.is_absolute() or attr_text(attrs.get("sources_relative_to", "")) != "statistics folder":
         return source
     # the folder has no links left, so its ".." can be folded
     return Path(os.path.normpath(os.path.join(os.path.dirname(os.path.realpath(stats_path)), source)))
-
-
-def _text(value) -> str:
-    return value.decode() if isinstance(value, bytes) else str(value)
 
 
 def read_stats(path) -> dict:
