@@ -40,6 +40,7 @@ from shrinkwarp.analysis.compare import (
     realisation_seeds,
 )
 from shrinkwarp.analysis.stats import read_stats, resolve_source
+from shrinkwarp.params import saved_params
 
 
 def _r(x, nd=4):
@@ -63,8 +64,9 @@ def _words(param: str) -> tuple[str, str, str]:
 
 
 def _params(stats: dict) -> dict:
-    """The parameters a statistics file (as ``read_stats`` gives it) records."""
-    return json.loads(stats["attrs"]["params_json"])
+    """The parameters a statistics file (as ``read_stats`` gives it) records, with those its runs
+    predate filled in as they ran (``saved_params``)."""
+    return saved_params(json.loads(stats["attrs"]["params_json"]))
 
 
 def peaks(stats: dict) -> np.ndarray:
@@ -211,7 +213,7 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str, param: str = 
 def _describe(path: Path) -> dict:
     params = _params(read_stats(path))
     device = params.get("device", "?")
-    return {"R": params.get("radius"), "a": params.get("adhesion"), "outlines": params.get("contact_outlines", "rest"),
+    return {"R": params.get("radius"), "a": params.get("adhesion"), "outlines": params["contact_outlines"],
             "device": "CPU" if device == "cpu" else device, "seed": params.get("seed"), "delta": params.get("delta")}
 
 
@@ -295,7 +297,7 @@ def main(argv=None):
         if args.rest:
             r = read_stats(args.rest)
             rp = _params(r)
-            label = args.rest_label or (f"{rp.get('contact_outlines', 'rest')} outlines, K = {r['attrs']['samples']}, "
+            label = args.rest_label or (f"{rp['contact_outlines']} outlines, K = {r['attrs']['samples']}, "
                                         f"{param} {rp[param]:g}")
             rest = {param: rp[param], "d_c": r["critical"]["d_c"], "d_c_err": r["critical"]["d_c_err"], "label": label}
         title = args.title or (f"R = {d['R']:g}, D_s/<D_b> = {d['a']:g}, {d['outlines']} outlines ({d['device']}); "
