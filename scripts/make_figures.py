@@ -292,7 +292,7 @@ def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_da
                     log(f"analysing {len(runs)} run file(s) of {point[0]} R = {point[1]:g}"
                         + ("" if point[2] is None else f", adhesion {point[2]:g}") + f" ({total} realisations) ...")
                     analysis = analyze_run([str(r.path) for r in runs], step=step, n_boot=n_boot, pm_damages=pm_damages)
-                    write_stats(analysis, cache)
+                    write_stats(analysis, cache, relative_sources=True)
                     chosen = classify_h5(cache, explicit=True)
                     log(f"wrote {cache}")
         else:

@@ -288,7 +288,9 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
         device_name = str(f.attrs["device_name"])
         times = {k: float(f.attrs[k]) for k in ("solve_time", "wall_time", "cell_steps_per_second")}
     stats = out / f"{case.name}_stats.h5"
-    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats)
+    # the raw file is named relative to the statistics folder: the work folder is this machine's
+    # (and the raw file is usually deleted below), and a committed file should not carry its path
+    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats, relative_sources=True)
     crit = _critical(stats)
     row = {
         "case": case.name, "reference": case.reference, "overrides": case.overrides,
@@ -328,7 +330,7 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
         damage = np.array([group[k].attrs["final_damage"] for k in group])
         cpu = float(sum(group[k].attrs["wall_time"] for k in group))
     stats = out / f"{case.name}_stats.h5"
-    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats)
+    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats, relative_sources=True)
     row = {
         "case": case.name, "reference": case.reference, "overrides": case.overrides,
         "params": params.to_dict(), "device_name": "quasi-static (CPU)",

@@ -15,7 +15,7 @@ import pytest
 from figure_data import make_tiny_campaign
 
 from shrinkwarp import cli, figures
-from shrinkwarp.analysis.stats import read_stats
+from shrinkwarp.analysis.stats import read_stats, resolve_source
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
 MAKE_FIGURES = runpy.run_path(str(SCRIPT))  # the script's functions, without running main
@@ -94,7 +94,15 @@ def test_grid_points_use_the_statistics_that_cover_them_and_pool_jobs(campaign, 
     # R = 8 at 0.08 is two jobs: analysed together
     pooled = read_stats(out / "stats" / "tiny_adhesion0.08_radius8_stats.h5")
     assert pooled["attrs"]["samples"] == 4
-    assert len(json.loads(pooled["attrs"]["sources_json"])) == 2
+    sources = json.loads(pooled["attrs"]["sources_json"])
+    assert len(sources) == 2
+    # named relative to the statistics folder (no machine's path in a file that may be committed),
+    # and they lead back to the campaign's run files
+    assert pooled["attrs"]["sources_relative_to"] == "statistics folder"
+    stats_path = out / "stats" / "tiny_adhesion0.08_radius8_stats.h5"
+    for source in sources:
+        assert not Path(source).is_absolute()
+        assert resolve_source(stats_path, source, pooled["attrs"]).is_file()
     again, stdout2, _ = make_figures([campaign, "-o", out, "--only", "1", "--step", "0.005"])
     assert again == 0 and "reused" in stdout2 and "analysing" not in stdout2
 

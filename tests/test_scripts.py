@@ -216,6 +216,8 @@ def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):
     (which, unlike this process's wall time, also counts parts finished by an earlier process)."""
     import h5py
 
+    from shrinkwarp.analysis.stats import read_stats, resolve_source
+
     main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
     out, work = tmp_path / "out", tmp_path / "work"
     argv = ["quasistatic", "--radius", "5", "--samples", "2", "--device", "cpu", "--adhesions", "0.08",
@@ -231,6 +233,11 @@ def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):
     assert len(own) == 2 and row["cpu_time"] == sum(own) > 0 and row["steps_mean"] == sum(events) / 2
     assert row["cpu_time"] <= row["solve_time"]  # one worker: the parts ran inside this process's time
     assert 0 < row["d_c"] < 0.4
+    # the statistics file names the kept raw file relative to its own folder, not by this machine's path
+    stats_path = out / "a0p08_quasistatic_stats.h5"
+    attrs = read_stats(stats_path)["attrs"]
+    assert attrs["sources_relative_to"] == "statistics folder" and not Path(attrs["source"]).is_absolute()
+    assert resolve_source(stats_path, attrs["source"], attrs) == (work / "a0p08_quasistatic.h5").resolve()
     # done: its statistics file records only the quasi-static solver's parameters, and that is
     # not "other parameters" (it was refused as stale, every committed quasi-static case with it)
     assert main(argv) == 0
