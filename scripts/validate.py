@@ -265,7 +265,6 @@ def _finished_raw(raw: Path, params) -> bool:
 def run_case(case: Case, args, out: Path, work: Path) -> dict:
     import numpy as np
 
-    from shrinkwarp.analysis.stats import analyze_run, write_stats
     from shrinkwarp.io import append_line, open_run
     from shrinkwarp.params import DYNAMIC_SOLVER_VERSION
     from shrinkwarp.run import run_ensemble
@@ -287,10 +286,7 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
         final_strain = np.array([group[k].attrs["final_strain"] for k in group])
         device_name = str(f.attrs["device_name"])
         times = {k: float(f.attrs[k]) for k in ("solve_time", "wall_time", "cell_steps_per_second")}
-    stats = out / f"{case.name}_stats.h5"
-    # the raw file is named relative to the statistics folder: the work folder is this machine's
-    # (and the raw file is usually deleted below), and a committed file should not carry its path
-    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats, relative_sources=True)
+    stats = _write_case_stats(raw, out, case, args)
     crit = _critical(stats)
     row = {
         "case": case.name, "reference": case.reference, "overrides": case.overrides,
@@ -315,7 +311,6 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
     """A case of the event-driven quasi-static solver: its "steps" are its events (one break each)."""
     import numpy as np
 
-    from shrinkwarp.analysis.stats import analyze_run, write_stats
     from shrinkwarp.io import append_line, open_run
     from shrinkwarp.quasistatic import SOLVER_VERSION, parts_path, run_quasistatic
 
@@ -329,8 +324,7 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
         strain = np.array([group[k].attrs["final_strain"] for k in group])
         damage = np.array([group[k].attrs["final_damage"] for k in group])
         cpu = float(sum(group[k].attrs["wall_time"] for k in group))
-    stats = out / f"{case.name}_stats.h5"
-    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats, relative_sources=True)
+    stats = _write_case_stats(raw, out, case, args)
     row = {
         "case": case.name, "reference": case.reference, "overrides": case.overrides,
         "params": params.to_dict(), "device_name": "quasi-static (CPU)",
@@ -346,6 +340,17 @@ def _run_quasistatic_case(case: Case, params, args, out: Path, raw: Path) -> dic
     if not args.keep_raw:
         raw.unlink()
     return row
+
+
+def _write_case_stats(raw: Path, out: Path, case: Case, args) -> Path:
+    """Analyse a case's raw file into ``out/<case>_stats.h5``. The raw file is named relative to the
+    statistics folder: the work folder is this machine's (and the raw file is usually deleted after
+    this), and a committed file should not carry its path."""
+    from shrinkwarp.analysis.stats import analyze_run, write_stats
+
+    stats = out / f"{case.name}_stats.h5"
+    write_stats(analyze_run(raw, step=0.002, n_boot=args.bootstrap), stats, relative_sources=True)
+    return stats
 
 
 def _critical(stats: Path) -> dict:

@@ -92,14 +92,14 @@ def test_grid_points_use_the_statistics_that_cover_them_and_pool_jobs(campaign, 
     # R = 5 at 0.08 was analysed beside its run file: used as it is, not redone
     assert not (out / "stats" / "tiny_adhesion0.08_radius5_stats.h5").exists()
     # R = 8 at 0.08 is two jobs: analysed together
-    pooled = read_stats(out / "stats" / "tiny_adhesion0.08_radius8_stats.h5")
+    stats_path = out / "stats" / "tiny_adhesion0.08_radius8_stats.h5"
+    pooled = read_stats(stats_path)
     assert pooled["attrs"]["samples"] == 4
     sources = json.loads(pooled["attrs"]["sources_json"])
     assert len(sources) == 2
     # named relative to the statistics folder (no machine's path in a file that may be committed),
     # and they lead back to the campaign's run files
     assert pooled["attrs"]["sources_relative_to"] == "statistics folder"
-    stats_path = out / "stats" / "tiny_adhesion0.08_radius8_stats.h5"
     for source in sources:
         assert not Path(source).is_absolute()
         assert resolve_source(stats_path, source, pooled["attrs"]).is_file()
