@@ -40,7 +40,7 @@ from shrinkwarp.analysis.compare import (
     realisation_seeds,
 )
 from shrinkwarp.analysis.stats import read_stats, resolve_source
-from shrinkwarp.params import saved_params
+from shrinkwarp.params import Params, saved_params
 
 
 def _r(x, nd=4):
@@ -210,11 +210,20 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str, param: str = 
     plt.close(fig)
 
 
-def _describe(path: Path) -> dict:
+# parameters the description names by themselves
+_NAMED = {"radius", "adhesion", "contact_outlines", "seed", "delta"}
+
+
+def _describe(path: Path, param: str = "rate") -> dict:
     params = _params(read_stats(path))
     device = params.get("device", "?")
+    # the rest of what sets these runs apart from the defaults (in the first file; _differing warns
+    # where the others differ)
+    other = {k: saved for k, (saved, _) in Params().differences(params).items()
+             if k not in _NAMED | _BOOKKEEPING | {param}}
     return {"R": params.get("radius"), "a": params.get("adhesion"), "outlines": params["contact_outlines"],
-            "device": "CPU" if device == "cpu" else device, "seed": params.get("seed"), "delta": params.get("delta")}
+            "device": "CPU" if device == "cpu" else device, "seed": params.get("seed"), "delta": params.get("delta"),
+            "other": ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in other.items())}
 
 
 def _index_of(rates: list, param: str, text: str, spec: str) -> int:
@@ -281,9 +290,10 @@ def main(argv=None):
             raise SystemExit(f"rate_study: --pair {spec}: the lower value comes first (SLOW:FAST)")
         if (i, j) not in pairs:
             pairs.append((i, j))
-    d = _describe(args.stats[0])
+    d = _describe(args.stats[0], param)
+    but = f"the defaults but the {param}" + (f", and {d['other']}" if d["other"] else "")
     what = args.what or (f"D_s/<D_b> = {d['a']:g}, R = {d['R']:g}, seed {d['seed']}, delta {d['delta']:g}, "
-                         f"{d['outlines']} outlines, the defaults but the {param}; peak of <M_av> per realisation "
+                         f"{d['outlines']} outlines, {but}; peak of <M_av> per realisation "
                          "(in each statistics file's row order, lattice_seeds) and the pooled d_c with its bootstrap "
                          "error")
     summary = {"what": what, listed: rates, "pairs": [pair(entries[i][1], entries[j][1], param) for i, j in pairs]}

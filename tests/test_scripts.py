@@ -403,6 +403,7 @@ def test_rate_study_script(tmp_path, capsys, monkeypatch):
     assert "wall_time_s" in fast["realisations"][0] and "file_wall_time_s" in rows[0]  # one realisation a file
     assert [r["file"] for r in fast["realisations"]] == ["fast_r1.h5", "fast_r0.h5"]
     assert "D_s/<D_b> = 0.08, R = 5" in summary["what"] and png.stat().st_size > 10_000
+    assert "the defaults but the rate, and eps_max 0.1;" in summary["what"]  # what else is not the default
     fast_runs[0].unlink()  # realisation 1's run file gone: its row is kept from the summary
     slow_run.unlink()
     _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
@@ -468,7 +469,8 @@ def test_rate_study_of_another_parameter(tmp_path, capsys, monkeypatch):
     summary = json.loads(out.read_text())
     assert "rates" not in summary and [e["damping"] for e in summary["values"]] == [0.1, 0.2]
     (p,) = summary["pairs"]
-    assert (p["low"], p["high"], p["rows"]) == (0.1, 0.2, 2) and "the defaults but the damping" in summary["what"]
+    assert (p["low"], p["high"], p["rows"]) == (0.1, 0.2, 2)
+    assert "the defaults but the damping, and eps_max 0.1, rate 0.0002;" in summary["what"]
     low, high = summary["values"]
     assert p["peak_difference_low_minus_high"] == [
         round(a - b, 3) for a, b in zip(low["peaks_per_realisation"], high["peaks_per_realisation"])]
