@@ -8,7 +8,9 @@ Layout (format ``shrinkwarp.run``, version 1)::
     /realisations/NNNNN/   attrs: index, lattice_seed, num_cells, num_beams, total_mass,
                            mean_beam_stiffness, substrate_stiffness, omega_max, dt, final_step,
                            start_step (0, or the loading step a static preload started from),
-                           final_strain, final_damage, stop_reason
+                           final_strain, final_damage, stop_reason, diverged_step (-1 if not);
+                           a diverged realisation also diverged_cell and diverged_cause (the
+                           test of the guard its state failed: shrinkwarp.run.divergence_cause)
         lattice/           cell_generator, cell_centroid, cell_area, cell_inertia,
                            cell_vertex_start, vertex_position, beam_cells, beam_rest_length,
                            beam_width, beam_angle, beam_edge (as in shrinkwarp.lattice.Lattice)

@@ -13,7 +13,8 @@ from . import __version__
 from .io import RealisationResult, write_run
 from .params import DYNAMIC_SOLVER_VERSION, Params, describe_differences
 
-__all__ = ["lattice_seed", "build_lattices", "collect_results", "run_ensemble", "RunSummary"]
+__all__ = ["lattice_seed", "build_lattices", "collect_results", "divergence_cause", "diverged_realisation", "run_ensemble",
+           "RunSummary"]
 
 
 def lattice_seed(seed: int, index: int) -> int:
@@ -71,6 +72,53 @@ def break_order(step: np.ndarray, value: np.ndarray) -> np.ndarray:
     return broken[order]
 
 
+def divergence_cause(u, phi, u_step, phi_step, u_limit: float) -> tuple[int, str]:
+    """Which test of the divergence guard (``kernels/step.py``, ``step_cells``) a diverged
+    realisation's state fails, from its cells' displacements ``u`` (n, 2), rotations ``phi`` (n,)
+    and their moves in the step that diverged (``u_step``, ``phi_step``: the Gear first-order
+    terms, dt times the velocities): a value not finite, a displacement beyond ``u_limit``, a
+    rotation beyond ``ROTATION_LIMIT`` or a move beyond ``STEP_LIMIT`` in one step. Returns the
+    cell (its index in the arrays) that fails the first of these tests most, and a sentence
+    naming the test, the value and the limit; (-1, ...) if none fails (a state copied before the
+    step that diverged)."""
+    from .kernels.step import ROTATION_LIMIT, STEP_LIMIT
+
+    u, phi = np.asarray(u, dtype=float), np.asarray(phi, dtype=float)
+    u_step, phi_step = np.asarray(u_step, dtype=float), np.asarray(phi_step, dtype=float)
+    finite = np.isfinite(u).all(axis=1) & np.isfinite(phi) & np.isfinite(u_step).all(axis=1) & np.isfinite(phi_step)
+    if not finite.all():
+        cell = int(np.flatnonzero(~finite)[0])
+        return cell, f"cell {cell}: a value that is not finite"
+    tests = (
+        (np.linalg.norm(u, axis=1), u_limit, "displacement", ""),
+        (np.abs(phi), ROTATION_LIMIT, "rotation", " rad"),
+        (np.linalg.norm(u_step, axis=1), STEP_LIMIT, "move in one step", ""),
+        (np.abs(phi_step), STEP_LIMIT, "rotation in one step", " rad"),
+    )
+    for value, limit, what, unit in tests:
+        if (value > limit).any():
+            cell = int(np.argmax(value))
+            return cell, f"cell {cell}: {what} {value[cell]:.4g}{unit}, beyond the guard's {limit:.4g}{unit}"
+    return -1, "no cell beyond the guard in this state"
+
+
+def diverged_realisation(model, solver, k: int) -> tuple[int, str]:
+    """:func:`divergence_cause` for realisation ``k`` of a solver whose realisation ``k`` has
+    diverged (its state stays as the step that diverged left it), the cell's index within the
+    realisation, and how many of its beams are intact (a cell with none is held by its substrate
+    spring alone, and nothing holds its rotation: MODEL.md has no rotational substrate spring)."""
+    s = solver.state
+    cells, beams = model.cell_slice(k), model.beam_slice(k)
+    gear_u, gear_phi = s.gear_u.numpy(), s.gear_phi.numpy()
+    cell, cause = divergence_cause(gear_u[0, cells], gear_phi[0, cells], gear_u[1, cells], gear_phi[1, cells],
+                                   float(model.sample_u_limit.numpy()[k]))
+    if cell >= 0:
+        intact = s.beam_break_step.numpy()[beams] < 0
+        own = (model.lattices[k].beam_cells == cell).any(axis=1)
+        cause += f" ({int((own & intact).sum())} of its {int(own.sum())} beams intact)"
+    return cell, cause
+
+
 def collect_results(model, solver) -> list[RealisationResult]:
     """Copy the break logs, snapshots and final states of every realisation to the host."""
     s = solver.state
@@ -115,6 +163,8 @@ def collect_results(model, solver) -> list[RealisationResult]:
                     "eps_max" if counters["load_step"][k] >= info.max_load_step else "run stopped")),
             "diverged_step": diverged,
         }
+        if diverged >= 0:
+            attrs["diverged_cell"], attrs["diverged_cause"] = diverged_realisation(model, solver, k)
         results.append(
             RealisationResult(
                 attrs=attrs,
@@ -294,10 +344,15 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
             if k not in reported:
                 reported.add(k)
                 info = model.samples[k]
+                _, cause = diverged_realisation(model, solver, k)
+                if "not finite" in cause or "in one step" in cause:
+                    hint = (f"the likely cause is a time step too large for the stiffness (dt = {info.dt:.4g}, "
+                            f"omega_max dt = {info.omega_max * info.dt:.3f}; try a smaller --c-dt or --dt)")
+                else:
+                    hint = ("a cell far from where the loading takes it; if it has no intact beam, only its "
+                            "substrate spring holds it (its rotation, nothing)")
                 log(f"realisation {info.index} diverged at step {counters['diverged'][k]} (t = "
-                    f"{counters['diverged'][k] * info.dt:.4g}): a displacement became non-finite or absurd; the "
-                    f"likely cause is a time step too large for the stiffness (dt = {info.dt:.4g}, omega_max dt = "
-                    f"{info.omega_max * info.dt:.3f}; try a smaller --c-dt or --dt)")
+                    f"{counters['diverged'][k] * info.dt:.4g}): {cause}; {hint}")
                 stop = stop or params.on_divergence == "stop-run"
         if checkpoint_every and chunks % checkpoint_every == 0 and counters["active"].any():
             save_checkpoint(ckpt, params, solver, wall_time=earlier + time.perf_counter() - start)

@@ -101,10 +101,62 @@ def test_divergence_is_reported_and_results_kept(tmp_path):
     out = tmp_path / "div.h5"
     run_ensemble(PARAMS.replace(dt=3.0), out, progress=False, log=messages.append)
     assert len(messages) == 2 and "diverged at step" in messages[0] and "time step" in messages[0]
+    assert "): cell " in messages[0] and "beams intact" in messages[0]
     with h5py.File(out) as f:
         assert f.attrs["complete"]
         for g in f["realisations"].values():
             assert g.attrs["stop_reason"] == "diverged" and g.attrs["diverged_step"] > 0
+            # which test of the guard failed, and where: dt 3 blows the state up within a step or two
+            cause = str(g.attrs["diverged_cause"])
+            assert ("not finite" in cause or "in one step" in cause) and 0 <= g.attrs["diverged_cell"] < g.attrs["num_cells"]
+            assert cause.startswith(f"cell {g.attrs['diverged_cell']}:") and "beams intact" in cause
+
+
+def test_divergence_cause_names_the_failed_test():
+    from shrinkwarp.kernels.step import ROTATION_LIMIT, STEP_LIMIT
+
+    from shrinkwarp.run import divergence_cause
+
+    n = 5
+    u, phi, du, dphi = np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2)), np.zeros(n)
+    assert divergence_cause(u, phi, du, dphi, 3.0)[0] == -1
+    cases = [
+        ("u", 2, (0.0, 3.5), "displacement 3.5, beyond the guard's 3"),
+        ("phi", 4, -1.25 * ROTATION_LIMIT, f"rotation 1.25 rad, beyond the guard's {ROTATION_LIMIT:.4g} rad"),
+        ("du", 1, (2 * STEP_LIMIT, 0.0), "move in one step 0.2, beyond the guard's 0.1"),
+        ("dphi", 3, 3 * STEP_LIMIT, "rotation in one step 0.3 rad"),
+        ("phi", 0, np.nan, "not finite"),
+    ]
+    for name, cell, value, text in cases:
+        arrays = {"u": u.copy(), "phi": phi.copy(), "du": du.copy(), "dphi": dphi.copy()}
+        arrays[name][cell] = value
+        found, cause = divergence_cause(arrays["u"], arrays["phi"], arrays["du"], arrays["dphi"], 3.0)
+        assert found == cell and cause.startswith(f"cell {cell}: ") and text in cause, (name, cause)
+    # a state beyond two tests reports the first: not finite before a displacement beyond the limit
+    u[1] = (np.inf, 0.0)
+    phi[2] = 2.0
+    assert divergence_cause(u, phi, du, dphi, 3.0)[0] == 1
+
+
+def test_a_rotation_beyond_the_guard_is_named_with_its_cell():
+    """The rotation test, through the kernel: a cell turned beyond 1 rad stops its realisation
+    in the first step, and the message names the rotation, the cell and its intact beams."""
+    from helpers import set_state
+
+    from shrinkwarp.run import diverged_realisation
+
+    solver = make_solver(5.0, samples=2, rate=1e-4, d_max=0.2)
+    n0 = solver.model.samples[0].num_cells
+    phi = np.zeros(solver.model.num_cells)
+    cell = n0 // 2
+    phi[cell] = 1.2
+    set_state(solver, np.zeros((solver.model.num_cells, 2)), phi)
+    solver.run(progress=False, max_chunks=1)
+    c = solver.counters()
+    assert c["diverged"][0] == 1 and c["diverged"][1] == -1
+    found, cause = diverged_realisation(solver.model, solver, 0)
+    beams = int((solver.model.lattices[0].beam_cells == cell).any(axis=1).sum())
+    assert found == cell and cause.startswith(f"cell {cell}: rotation 1.2") and f"of its {beams} beams intact" in cause
 
 
 def test_stop_run_on_divergence(tmp_path):
