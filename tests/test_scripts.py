@@ -479,3 +479,56 @@ def test_rate_study_of_another_parameter(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["rate_study.py", str(stats[0.1]), "--param", "contact_outlines", "--out", str(out)])
     with pytest.raises(SystemExit, match="no number for contact_outlines"):  # a study needs numbers
         runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
+
+
+def test_strip_source_paths(tmp_path, capsys, monkeypatch):
+    """A statistics file pooled from two run files records them as absolute paths; the script
+    cuts them to the files' names, leaves no trace of them in the file's bytes and changes
+    nothing else; a file without absolute paths is left byte for byte; --check tells them apart."""
+    import h5py
+    import numpy as np
+
+    from shrinkwarp import cli
+    from shrinkwarp.analysis.stats import read_stats
+
+    runs = []
+    for first in (0, 4):
+        runs.append(tmp_path / f"run{first}.h5")
+        assert cli.main(["percolate", "--radius", "6", "--samples", "4", "--first-sample", str(first), "--quiet",
+                         "-o", str(runs[-1])]) == 0
+    stats = tmp_path / "pooled_stats.h5"
+    assert cli.main(["analyze", *map(str, runs), "-o", str(stats), "--step", "0.01", "--bootstrap", "20",
+                     "--no-plot"]) == 0
+    with h5py.File(stats) as f:
+        before_attrs = {k: f.attrs[k] for k in f.attrs}
+    assert json.loads(before_attrs["sources_json"]) == [str(r) for r in runs]  # tmp_path is absolute
+    before = read_stats(stats)
+    script = SCRIPTS / "strip_source_paths.py"
+
+    def run(*argv):
+        monkeypatch.setattr(sys, "argv", [str(script), *map(str, argv)])
+        try:
+            runpy.run_path(str(script), run_name="__main__")
+        except SystemExit as exc:
+            return exc.code or 0
+        return 0
+
+    assert run("--check", stats) == 1 and "1 of 1 file(s) record absolute paths" in capsys.readouterr().out
+    assert run(stats) == 0 and "2 absolute path(s) cut" in capsys.readouterr().out
+    data = stats.read_bytes()
+    assert str(tmp_path).encode() not in data
+    after = read_stats(stats)
+    assert json.loads(after["attrs"]["sources_json"]) == ["run0.h5", "run4.h5"] and after["attrs"]["source"] == "run0.h5"
+    for key, value in before_attrs.items():
+        if key not in ("source", "sources_json"):
+            numeric = np.asarray(value).dtype.kind in "fc"
+            assert np.array_equal(after["attrs"][key], value, equal_nan=numeric), key
+    for group in ("curves", "per_realisation"):
+        assert before[group].keys() == after[group].keys()
+        for key in before[group]:
+            assert np.array_equal(before[group][key], after[group][key], equal_nan=True), (group, key)
+    assert np.array_equal(before["critical"]["boot_d_c"], after["critical"]["boot_d_c"])
+    assert len(before["distributions"]) == len(after["distributions"])
+    # nothing left to cut: untouched, and --check passes
+    assert run(stats) == 0 and stats.read_bytes() == data
+    assert run("--check", stats) == 0
