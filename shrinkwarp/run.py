@@ -13,8 +13,8 @@ from . import __version__
 from .io import RealisationResult, write_run
 from .params import DYNAMIC_SOLVER_VERSION, Params, describe_differences
 
-__all__ = ["lattice_seed", "build_lattices", "collect_results", "divergence_cause", "diverged_realisation", "run_ensemble",
-           "RunSummary"]
+__all__ = ["lattice_seed", "build_lattices", "collect_results", "divergence_cause", "diverged_realisation",
+           "divergence_message", "run_ensemble", "RunSummary"]
 
 
 def lattice_seed(seed: int, index: int) -> int:
@@ -72,51 +72,86 @@ def break_order(step: np.ndarray, value: np.ndarray) -> np.ndarray:
     return broken[order]
 
 
-def divergence_cause(u, phi, u_step, phi_step, u_limit: float) -> tuple[int, str]:
-    """Which test of the divergence guard (``kernels/step.py``, ``step_cells``) a diverged
+# the tests of the divergence guard that point at the time step (an instability), not at a cell
+# that the loading or a contact moved far
+_STEP_TESTS = ("not finite", "move in one step", "turn in one step")
+
+
+def divergence_cause(u, phi, u_step, phi_step, u_limit: float) -> tuple[int, list[str], str]:
+    """Which tests of the divergence guard (``kernels/step.py``, ``step_cells``) a diverged
     realisation's state fails, from its cells' displacements ``u`` (n, 2), rotations ``phi`` (n,)
     and their moves in the step that diverged (``u_step``, ``phi_step``: the Gear first-order
-    terms, dt times the velocities): a value not finite, a displacement beyond ``u_limit``, a
-    rotation beyond ``ROTATION_LIMIT`` or a move beyond ``STEP_LIMIT`` in one step. Returns the
-    cell (its index in the arrays) that fails the first of these tests most, and a sentence
-    naming the test, the value and the limit; (-1, ...) if none fails (a state copied before the
-    step that diverged)."""
+    terms, dt times the velocities), compared in the state's own precision: a value not finite, a
+    move beyond ``STEP_LIMIT`` or a turn beyond ``STEP_LIMIT`` rad in one step, a displacement
+    beyond ``u_limit``, a rotation beyond ``ROTATION_LIMIT``.
+
+    Returns the cell (its index in the arrays) that fails the first of these tests (in this order)
+    most, the names of every test that some cell fails, and a sentence naming the cell and each
+    test it fails with its value and limit; (-1, [], ...) if no cell fails any (a state read before
+    the step that diverged)."""
     from .kernels.step import ROTATION_LIMIT, STEP_LIMIT
 
-    u, phi = np.asarray(u, dtype=float), np.asarray(phi, dtype=float)
-    u_step, phi_step = np.asarray(u_step, dtype=float), np.asarray(phi_step, dtype=float)
-    finite = np.isfinite(u).all(axis=1) & np.isfinite(phi) & np.isfinite(u_step).all(axis=1) & np.isfinite(phi_step)
-    if not finite.all():
-        cell = int(np.flatnonzero(~finite)[0])
-        return cell, f"cell {cell}: a value that is not finite"
-    tests = (
-        (np.linalg.norm(u, axis=1), u_limit, "displacement", ""),
-        (np.abs(phi), ROTATION_LIMIT, "rotation", " rad"),
-        (np.linalg.norm(u_step, axis=1), STEP_LIMIT, "move in one step", ""),
-        (np.abs(phi_step), STEP_LIMIT, "rotation in one step", " rad"),
-    )
-    for value, limit, what, unit in tests:
-        if (value > limit).any():
-            cell = int(np.argmax(value))
-            return cell, f"cell {cell}: {what} {value[cell]:.4g}{unit}, beyond the guard's {limit:.4g}{unit}"
-    return -1, "no cell beyond the guard in this state"
+    u, phi, u_step, phi_step = (np.asarray(a) for a in (u, phi, u_step, phi_step))
+    real = u.dtype.type if u.dtype.kind == "f" else np.float64
+    bad = ~(np.isfinite(u).all(axis=1) & np.isfinite(phi) & np.isfinite(u_step).all(axis=1) & np.isfinite(phi_step))
+    with np.errstate(invalid="ignore", over="ignore"):
+        values = {
+            "move in one step": (np.linalg.norm(u_step, axis=1), STEP_LIMIT, ""),
+            "turn in one step": (np.abs(phi_step), STEP_LIMIT, " rad"),
+            "displacement": (np.linalg.norm(u, axis=1), u_limit, ""),
+            "rotation": (np.abs(phi), ROTATION_LIMIT, " rad"),
+        }
+        beyond = {name: value > real(limit) for name, (value, limit, _) in values.items()}
+    failed = (["not finite"] if bad.any() else []) + [name for name, b in beyond.items() if b.any()]
+    if not failed:
+        return -1, [], "no cell beyond the guard in this state"
+    first = failed[0]
+    if first == "not finite":
+        cell = int(np.flatnonzero(bad)[0])
+    else:
+        cell = int(np.argmax(np.where(beyond[first], values[first][0], -np.inf)))
+    parts = ["a value not finite"] if bad[cell] else []
+    for name, (value, limit, unit) in values.items():
+        if beyond[name][cell]:
+            parts.append(f"{name} {value[cell]:.4g}{unit}, beyond the guard's {limit:.4g}{unit}")
+    return cell, failed, f"cell {cell}: " + "; ".join(parts)
 
 
-def diverged_realisation(model, solver, k: int) -> tuple[int, str]:
-    """:func:`divergence_cause` for realisation ``k`` of a solver whose realisation ``k`` has
-    diverged (its state stays as the step that diverged left it), the cell's index within the
-    realisation, and how many of its beams are intact (a cell with none is held by its substrate
-    spring alone, and nothing holds its rotation: MODEL.md has no rotational substrate spring)."""
+def _host_state(solver) -> dict:
     s = solver.state
+    return {"gear_u": s.gear_u.numpy(), "gear_phi": s.gear_phi.numpy(), "break_step": s.beam_break_step.numpy()}
+
+
+def diverged_realisation(model, solver, k: int, host: dict | None = None) -> tuple[int, list[str], str]:
+    """:func:`divergence_cause` for realisation ``k`` of a solver in which it has diverged (its
+    state stays as the step that diverged left it), the cell's index within the realisation,
+    with how many of the cell's beams are intact (a cell with none is held by its substrate spring
+    alone, and nothing holds its rotation: MODEL.md has no rotational substrate spring). ``host``:
+    the state's arrays already copied to the host (``_host_state``), to copy them once for many."""
+    host = _host_state(solver) if host is None else host
     cells, beams = model.cell_slice(k), model.beam_slice(k)
-    gear_u, gear_phi = s.gear_u.numpy(), s.gear_phi.numpy()
-    cell, cause = divergence_cause(gear_u[0, cells], gear_phi[0, cells], gear_u[1, cells], gear_phi[1, cells],
-                                   float(model.sample_u_limit.numpy()[k]))
+    gear_u, gear_phi = host["gear_u"], host["gear_phi"]
+    cell, failed, cause = divergence_cause(gear_u[0, cells], gear_phi[0, cells], gear_u[1, cells],
+                                           gear_phi[1, cells], float(model.sample_u_limit.numpy()[k]))
     if cell >= 0:
-        intact = s.beam_break_step.numpy()[beams] < 0
+        intact = host["break_step"][beams] < 0
         own = (model.lattices[k].beam_cells == cell).any(axis=1)
         cause += f" ({int((own & intact).sum())} of its {int(own.sum())} beams intact)"
-    return cell, cause
+    return cell, failed, cause
+
+
+def divergence_message(info, step: int, cell: int, failed: list[str], cause: str) -> str:
+    """The line logged when realisation ``info`` (a ``model.samples`` entry) diverges at ``step``
+    (``cell``, ``failed``, ``cause``: from :func:`diverged_realisation`)."""
+    if cell < 0:
+        hint = "no cell is beyond the guard in the state read back (a value at a limit, rounded?)"
+    elif any(name in _STEP_TESTS for name in failed):
+        hint = (f"the likely cause is a time step too large for the stiffness (dt = {info.dt:.4g}, "
+                f"omega_max dt = {info.omega_max * info.dt:.3f}; try a smaller --c-dt or --dt)")
+    else:
+        hint = ("a cell far from where the loading takes it, moving slowly; if it has no intact beam, only "
+                "its substrate spring holds it (its rotation, nothing)")
+    return f"realisation {info.index} diverged at step {step} (t = {step * info.dt:.4g}): {cause}; {hint}"
 
 
 def collect_results(model, solver) -> list[RealisationResult]:
@@ -135,6 +170,7 @@ def collect_results(model, solver) -> list[RealisationResult]:
     start_step = s.sample_start_step.numpy()
     params = model.params
     results = []
+    host = None  # the state on the host, copied for the first diverged realisation
     for k, info in enumerate(model.samples):
         cells, beams = model.cell_slice(k), model.beam_slice(k)
         steps = break_step[beams]
@@ -164,7 +200,8 @@ def collect_results(model, solver) -> list[RealisationResult]:
             "diverged_step": diverged,
         }
         if diverged >= 0:
-            attrs["diverged_cell"], attrs["diverged_cause"] = diverged_realisation(model, solver, k)
+            host = _host_state(solver) if host is None else host
+            attrs["diverged_cell"], _, attrs["diverged_cause"] = diverged_realisation(model, solver, k, host)
         results.append(
             RealisationResult(
                 attrs=attrs,
@@ -340,20 +377,13 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
         nonlocal chunks
         chunks += 1
         stop = False
-        for k in np.flatnonzero(counters["diverged"] >= 0):
-            if k not in reported:
-                reported.add(k)
-                info = model.samples[k]
-                _, cause = diverged_realisation(model, solver, k)
-                if "not finite" in cause or "in one step" in cause:
-                    hint = (f"the likely cause is a time step too large for the stiffness (dt = {info.dt:.4g}, "
-                            f"omega_max dt = {info.omega_max * info.dt:.3f}; try a smaller --c-dt or --dt)")
-                else:
-                    hint = ("a cell far from where the loading takes it; if it has no intact beam, only its "
-                            "substrate spring holds it (its rotation, nothing)")
-                log(f"realisation {info.index} diverged at step {counters['diverged'][k]} (t = "
-                    f"{counters['diverged'][k] * info.dt:.4g}): {cause}; {hint}")
-                stop = stop or params.on_divergence == "stop-run"
+        new = [k for k in np.flatnonzero(counters["diverged"] >= 0) if k not in reported]
+        host = _host_state(solver) if new else None
+        for k in new:
+            reported.add(k)
+            cell, failed, cause = diverged_realisation(model, solver, k, host)
+            log(divergence_message(model.samples[k], int(counters["diverged"][k]), cell, failed, cause))
+            stop = stop or params.on_divergence == "stop-run"
         if checkpoint_every and chunks % checkpoint_every == 0 and counters["active"].any():
             save_checkpoint(ckpt, params, solver, wall_time=earlier + time.perf_counter() - start)
         return stop

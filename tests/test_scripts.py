@@ -499,8 +499,12 @@ def test_strip_source_paths(tmp_path, capsys, monkeypatch):
     stats = tmp_path / "pooled_stats.h5"
     assert cli.main(["analyze", *map(str, runs), "-o", str(stats), "--step", "0.01", "--bootstrap", "20",
                      "--no-plot"]) == 0
+    with h5py.File(stats, "r+") as f:
+        # as a diverged realisation of run 4 would be recorded (none diverges in percolation)
+        f.attrs["excluded_json"] = json.dumps([f"{runs[1]}:00002"])
     with h5py.File(stats) as f:
         before_attrs = {k: f.attrs[k] for k in f.attrs}
+        before_types = {k: f.attrs.get_id(k).dtype for k in f.attrs}
     assert json.loads(before_attrs["sources_json"]) == [str(r) for r in runs]  # tmp_path is absolute
     before = read_stats(stats)
     script = SCRIPTS / "strip_source_paths.py"
@@ -519,8 +523,12 @@ def test_strip_source_paths(tmp_path, capsys, monkeypatch):
     assert str(tmp_path).encode() not in data
     after = read_stats(stats)
     assert json.loads(after["attrs"]["sources_json"]) == ["run0.h5", "run4.h5"] and after["attrs"]["source"] == "run0.h5"
+    assert json.loads(after["attrs"]["excluded_json"]) == ["run4.h5:00002"]
+    with h5py.File(stats) as f:
+        assert {k: f.attrs.get_id(k).dtype for k in f.attrs if k not in ("source", "sources_json", "excluded_json")} \
+            == {k: t for k, t in before_types.items() if k not in ("source", "sources_json", "excluded_json")}
     for key, value in before_attrs.items():
-        if key not in ("source", "sources_json"):
+        if key not in ("source", "sources_json", "excluded_json"):
             numeric = np.asarray(value).dtype.kind in "fc"
             assert np.array_equal(after["attrs"][key], value, equal_nan=numeric), key
     for group in ("curves", "per_realisation"):
@@ -529,6 +537,10 @@ def test_strip_source_paths(tmp_path, capsys, monkeypatch):
             assert np.array_equal(before[group][key], after[group][key], equal_nan=True), (group, key)
     assert np.array_equal(before["critical"]["boot_d_c"], after["critical"]["boot_d_c"])
     assert len(before["distributions"]) == len(after["distributions"])
-    # nothing left to cut: untouched, and --check passes
+    # nothing left to cut: untouched, and --check passes; --compact copies it all the same
     assert run(stats) == 0 and stats.read_bytes() == data
     assert run("--check", stats) == 0
+    assert run("--compact", stats) == 0 and "compacted" in capsys.readouterr().out
+    compacted = read_stats(stats)
+    assert np.array_equal(compacted["per_realisation"]["m_av"], before["per_realisation"]["m_av"], equal_nan=True)
+    assert compacted["attrs"]["sources_json"] == after["attrs"]["sources_json"]
