@@ -49,8 +49,9 @@ GEAR_C5 = 1.0 / 60.0
 # quasi-static loading moves cells by about s dt R (1e-5 at R = 120) and elastic waves by about
 # dt times the strain (1e-4) per step, so 0.1 is far above anything physical.
 STEP_LIMIT = 0.1
-# A rotation (radians) above this from the rest orientation marks divergence as well
-ROTATION_LIMIT = 1.0
+# No bound on a cell's rotation itself: a cell with an intact beam breaks it long before 1 rad
+# (theta_th), and one with none has no rotational substrate spring (MODEL.md), so nothing holds its
+# orientation; a loose cell turning slowly past 1 rad stopped a realisation as diverged (R = 60).
 
 # beam_break_mode values
 BREAK_STRETCH = 1
@@ -483,7 +484,7 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         The corrector is r_k = p_k + c_k (dt^2/2 a - p_2) with the cell's total load: beams,
         substrate F = -D_s u and damping f = -gamma m v, tau = -gamma J omega at the predicted
         velocities (MODEL.md 3, 5). A displacement that is not finite or exceeds the sample's
-        limit, a rotation beyond ROTATION_LIMIT, or a move of more than STEP_LIMIT in one step marks the
+        limit, a rotation that is not finite, or a move of more than STEP_LIMIT in one step marks the
         sample as diverged at this step.
         """
         c = wp.tid()
@@ -559,7 +560,7 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         # moving more than STEP_LIMIT lattice spacings (or radians) in one step is an instability,
         # caught before its oscillations break the layer and stop it at d_max instead
         step_limit = scalar(STEP_LIMIT)
-        if not (wp.length(n0) <= sample_u_limit[k] and wp.abs(m0) <= scalar(ROTATION_LIMIT)
+        if not (wp.length(n0) <= sample_u_limit[k] and wp.isfinite(m0)
                 and wp.length(n1) <= step_limit and wp.abs(m1) <= step_limit):
             wp.atomic_max(sample_diverged, k, sample_step[k] + 1)
 

@@ -83,13 +83,13 @@ def divergence_cause(u, phi, u_step, phi_step, u_limit: float) -> tuple[int, lis
     and their moves in the step that diverged (``u_step``, ``phi_step``: the Gear first-order
     terms, dt times the velocities), compared in the state's own precision: a value not finite, a
     move beyond ``STEP_LIMIT`` or a turn beyond ``STEP_LIMIT`` rad in one step, a displacement
-    beyond ``u_limit``, a rotation beyond ``ROTATION_LIMIT``.
+    beyond ``u_limit`` (a rotation is not bounded: see ``kernels/step.py``).
 
     Returns the cell (its index in the arrays) that fails the first of these tests (in this order)
     most, the names of every test that some cell fails, and a sentence naming the cell and each
     test it fails with its value and limit; (-1, [], ...) if no cell fails any (a state read before
     the step that diverged)."""
-    from .kernels.step import ROTATION_LIMIT, STEP_LIMIT
+    from .kernels.step import STEP_LIMIT
 
     u, phi, u_step, phi_step = (np.asarray(a) for a in (u, phi, u_step, phi_step))
     real = u.dtype.type if u.dtype.kind == "f" else np.float64
@@ -99,7 +99,6 @@ def divergence_cause(u, phi, u_step, phi_step, u_limit: float) -> tuple[int, lis
             "move in one step": (np.linalg.norm(u_step, axis=1), STEP_LIMIT, ""),
             "turn in one step": (np.abs(phi_step), STEP_LIMIT, " rad"),
             "displacement": (np.linalg.norm(u, axis=1), u_limit, ""),
-            "rotation": (np.abs(phi), ROTATION_LIMIT, " rad"),
         }
         beyond = {name: value > real(limit) for name, (value, limit, _) in values.items()}
     failed = (["not finite"] if bad.any() else []) + [name for name, b in beyond.items() if b.any()]
@@ -150,7 +149,7 @@ def divergence_message(info, step: int, cell: int, failed: list[str], cause: str
                 f"omega_max dt = {info.omega_max * info.dt:.3f}; try a smaller --c-dt or --dt)")
     else:
         hint = ("a cell far from where the loading takes it, moving slowly; if it has no intact beam, only "
-                "its substrate spring holds it (its rotation, nothing)")
+                "its substrate spring holds it")
     return f"realisation {info.index} diverged at step {step} (t = {step * info.dt:.4g}): {cause}; {hint}"
 
 

@@ -113,7 +113,7 @@ def test_divergence_is_reported_and_results_kept(tmp_path):
 
 
 def test_divergence_cause_names_the_failed_tests():
-    from shrinkwarp.kernels.step import ROTATION_LIMIT, STEP_LIMIT
+    from shrinkwarp.kernels.step import STEP_LIMIT
 
     from shrinkwarp.run import divergence_cause
 
@@ -122,7 +122,6 @@ def test_divergence_cause_names_the_failed_tests():
     assert divergence_cause(u, phi, du, dphi, 3.0)[:2] == (-1, [])
     cases = [
         ("u", 2, (0.0, 3.5), "displacement", "displacement 3.5, beyond the guard's 3"),
-        ("phi", 4, -1.25 * ROTATION_LIMIT, "rotation", f"rotation 1.25 rad, beyond the guard's {ROTATION_LIMIT:.4g} rad"),
         ("du", 1, (2 * STEP_LIMIT, 0.0), "move in one step", "move in one step 0.2, beyond the guard's 0.1"),
         ("dphi", 3, 3 * STEP_LIMIT, "turn in one step", "turn in one step 0.3 rad"),
         ("phi", 0, np.nan, "not finite", "a value not finite"),
@@ -132,17 +131,19 @@ def test_divergence_cause_names_the_failed_tests():
         arrays[name][cell] = value
         found, failed, cause = divergence_cause(arrays["u"], arrays["phi"], arrays["du"], arrays["dphi"], 3.0)
         assert found == cell and failed == [test] and cause.startswith(f"cell {cell}: ") and text in cause, cause
+    # no bound on a rotation itself (a loose cell may turn any amount)
+    phi[4] = 7.0
+    assert divergence_cause(u, phi, du, dphi, 3.0)[:2] == (-1, [])
     # a blow-up: one cell beyond an absolute and a per-step limit is named with both, and the
-    # per-step test comes first; another cell beyond the rotation limit is in the list of tests
-    phi[2], dphi[2] = 1.5, 1.0
-    phi[4] = 1.2
+    # per-step test comes first; another cell beyond the displacement limit is in the list of tests
+    u[2], dphi[2] = (4.0, 0.0), 1.0
+    u[4] = (0.0, 3.2)
     found, failed, cause = divergence_cause(u, phi, du, dphi, 3.0)
-    assert found == 2 and failed == ["turn in one step", "rotation"]
-    assert "turn in one step 1 rad" in cause and "rotation 1.5 rad" in cause
+    assert found == 2 and failed == ["turn in one step", "displacement"]
+    assert "turn in one step 1 rad" in cause and "displacement 4," in cause
     # a value not finite comes before everything else
     u[1] = (np.inf, 0.0)
-    assert divergence_cause(u, phi, du, dphi, 3.0)[:2] == (1, ["not finite", "turn in one step", "displacement",
-                                                             "rotation"])
+    assert divergence_cause(u, phi, du, dphi, 3.0)[:2] == (1, ["not finite", "turn in one step", "displacement"])
     # compared in the state's precision: float32(0.1), above 0.1 in float64, passes the guard's 0.1
     zeros32 = np.zeros(n, np.float32)
     du32 = np.zeros((n, 2), np.float32)
@@ -157,36 +158,46 @@ def test_divergence_message_blames_the_time_step_only_for_an_instability():
     from shrinkwarp.run import divergence_message
 
     info = SimpleNamespace(index=7, dt=0.01, omega_max=10.0)
-    for failed, dt_blamed in ((["not finite"], True), (["turn in one step", "rotation"], True),
-                              (["rotation"], False), (["displacement"], False)):
+    for failed, dt_blamed in ((["not finite"], True), (["turn in one step", "displacement"], True),
+                              (["displacement"], False)):
         text = divergence_message(info, 120, 3, failed, "cell 3: ...")
         assert text.startswith("realisation 7 diverged at step 120 (t = 1.2): cell 3: ...; ")
         assert ("time step" in text) == dt_blamed and ("substrate spring" in text) != dt_blamed, text
     assert "no cell is beyond the guard" in divergence_message(info, 120, -1, [], "no cell")
 
 
-def test_a_rotation_beyond_the_guard_is_named_with_its_cell():
-    """The rotation test, through the kernel: a cell of the second realisation (its local index
-    differs from its global one) turned beyond 1 rad stops that realisation in the first step,
-    and the cause names the rotation, the cell and its beams, all intact (breaking is off: a turn
-    of 1.2 rad would break every one of them in that step)."""
+def test_a_loose_cell_may_turn_past_a_radian_a_fast_turn_is_named_with_its_cell():
+    """Through the kernel: a cell of the second realisation (local index != global) turned by
+    1.2 rad at rest is no divergence (a loose cell has nothing holding its orientation); a cell
+    turning by 0.2 rad per step is, and the cause names the turn, the cell and its beams, all
+    intact (breaking is off, or a turn of that size would break every one of them in that step)."""
     from helpers import set_state
 
     from shrinkwarp.run import diverged_realisation
 
     solver = make_solver(5.0, samples=2, rate=1e-4, d_max=0.2, breaking=False)
     n0, n1 = (s.num_cells for s in solver.model.samples)
-    phi = np.zeros(solver.model.num_cells)
     cell = n1 // 2
+    phi = np.zeros(solver.model.num_cells)
     phi[n0 + cell] = 1.2
+    solver.state.beam_break_step.assign(np.zeros(solver.model.num_beams, dtype=np.int32))  # every beam broken
     set_state(solver, np.zeros((solver.model.num_cells, 2)), phi)
+    solver.run(progress=False, max_chunks=1)
+    assert (solver.counters()["diverged"] == -1).all()
+
+    solver = make_solver(5.0, samples=2, rate=1e-4, d_max=0.2, breaking=False)
+    dt = solver.model.samples[1].dt
+    omega = np.zeros(solver.model.num_cells)
+    omega[n0 + cell] = 0.2 / dt
+    set_state(solver, np.zeros((solver.model.num_cells, 2)), np.zeros(solver.model.num_cells), omega=omega,
+              velocity=np.zeros((solver.model.num_cells, 2)))
     solver.run(progress=False, max_chunks=1)
     c = solver.counters()
     assert c["diverged"][1] == 1 and c["diverged"][0] == -1
     found, failed, cause = diverged_realisation(solver.model, solver, 1)
     beams = int((solver.model.lattices[1].beam_cells == cell).any(axis=1).sum())
-    assert found == cell and "rotation" in failed and beams >= 3
-    assert cause.startswith(f"cell {cell}: ") and "rotation 1.2" in cause and f"({beams} of its {beams} beams intact)" in cause
+    assert found == cell and failed == ["turn in one step"] and beams >= 3
+    assert cause.startswith(f"cell {cell}: turn in one step 0.") and f"({beams} of its {beams} beams intact)" in cause
 
 
 def test_stop_run_on_divergence(tmp_path):
