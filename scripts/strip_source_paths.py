@@ -61,7 +61,7 @@ def strip(path, *, compact: bool = False) -> list[str]:
             # each attribute written once, with its final value: a value overwritten would stay
             # in the heap of the new file
             cut = {
-                "source": lambda v: _cut(v),
+                "source": _cut,
                 "sources_json": lambda v: json.dumps([_cut(s) for s in json.loads(v)]),
                 "excluded_json": lambda v: json.dumps([_cut_excluded(e) for e in json.loads(v)]),
             }

@@ -156,12 +156,13 @@ def divergence_message(info, step: int, cell: int, failed: list[str], cause: str
 def collect_results(model, solver) -> list[RealisationResult]:
     """Copy the break logs, snapshots and final states of every realisation to the host."""
     s = solver.state
-    break_step = s.beam_break_step.numpy()
+    host = _host_state(solver)  # the Gear state and break steps, also what a divergence is told from
+    break_step = host["break_step"]
     break_value = s.beam_break_value.numpy().astype(np.float64)
     break_strain = s.beam_break_strain.numpy().astype(np.float64)
     break_mode = s.beam_break_mode.numpy()
-    u = s.gear_u.numpy()[0].astype(np.float64)
-    phi = s.gear_phi.numpy()[0].astype(np.float64)
+    u = host["gear_u"][0].astype(np.float64)
+    phi = host["gear_phi"][0].astype(np.float64)
     snap_step = s.sample_snapshot_step.numpy()
     snap_u = s.snapshot_u.numpy().astype(np.float64)
     snap_phi = s.snapshot_phi.numpy().astype(np.float64)
@@ -169,7 +170,6 @@ def collect_results(model, solver) -> list[RealisationResult]:
     start_step = s.sample_start_step.numpy()
     params = model.params
     results = []
-    host = None  # the state on the host, copied for the first diverged realisation
     for k, info in enumerate(model.samples):
         cells, beams = model.cell_slice(k), model.beam_slice(k)
         steps = break_step[beams]
@@ -199,7 +199,6 @@ def collect_results(model, solver) -> list[RealisationResult]:
             "diverged_step": diverged,
         }
         if diverged >= 0:
-            host = _host_state(solver) if host is None else host
             attrs["diverged_cell"], _, attrs["diverged_cause"] = diverged_realisation(model, solver, k, host)
         results.append(
             RealisationResult(
