@@ -54,7 +54,8 @@ def _sem(x: np.ndarray):
 
 # what the summary calls the list of files, and the two ends of a pair (the reference is the higher value)
 _WORDS = {"rate": ("rates", "slow", "fast")}
-_AXIS = {"rate": "shrinking rate s (strain per unit time)", "damping": "damping gamma"}
+_AXIS = {"rate": "shrinking rate s (strain per unit time)", "damping": "damping gamma",
+         "adhesion": "adhesion D_s/<D_b>"}
 # parameters that may differ between the files of one study
 _BOOKKEEPING = {"samples", "first_sample", "device", "chunk_steps", "snapshot_damages", "on_divergence"}
 
@@ -199,7 +200,8 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str, param: str = 
                     label=rest["label"])
     if all(e[param] > 0 for e in rates):
         ax.set_xscale("log")
-    ax.set_xticks([e[param] for e in rates], [f"{e[param]:g}" for e in rates])
+    ax.set_xticks([e[param] for e in rates], [f"{e[param]:g}" for e in rates],
+                  rotation=45 if len(rates) > 5 else 0)  # neighbours a fifth of a decade apart overlap flat
     ax.minorticks_off()
     ax.set_xlabel(_AXIS.get(param, param))
     ax.set_ylabel(r"$d_c$ (peak of $\langle M_{av}\rangle$)")
@@ -214,13 +216,13 @@ def plot(summary: dict, rest: dict | None, path: Path, title: str, param: str = 
 _NAMED = {"radius", "adhesion", "contact_outlines", "seed", "delta"}
 
 
-def _describe(path: Path, param: str = "rate") -> dict:
+def _describe(path: Path, param: str = "rate", differing=()) -> dict:
     params = _params(read_stats(path))
     device = params.get("device", "?")
-    # the rest of what sets these runs apart from the defaults (in the first file; _differing warns
-    # where the others differ)
+    # the rest of what sets these runs apart from the defaults (in the first file; those that differ
+    # between the files are named apart)
     other = {k: saved for k, (saved, _) in Params().differences(params).items()
-             if k not in _NAMED | _BOOKKEEPING | {param}}
+             if k not in _NAMED | _BOOKKEEPING | {param} | set(differing)}
     return {"R": params.get("radius"), "a": params.get("adhesion"), "outlines": params["contact_outlines"],
             "device": "CPU" if device == "cpu" else device, "seed": params.get("seed"), "delta": params.get("delta"),
             "other": ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in other.items())}
@@ -274,7 +276,8 @@ def main(argv=None):
         if e1[param] == e2[param]:
             raise SystemExit(f"rate_study: {p1} and {p2} are both at {param} {e1[param]:g}: one statistics file "
                              f"per {param}")
-    for key, values in _differing(args.stats, param).items():
+    differing = _differing(args.stats, param)
+    for key, values in differing.items():
         print(f"rate_study: warning: {key} differs between the files: {', '.join(values)}", file=sys.stderr)
     rates = [e for e, _ in entries]
     pairs = [(i, i + 1) for i in range(len(entries) - 1)]
@@ -290,9 +293,12 @@ def main(argv=None):
             raise SystemExit(f"rate_study: --pair {spec}: the lower value comes first (SLOW:FAST)")
         if (i, j) not in pairs:
             pairs.append((i, j))
-    d = _describe(args.stats[0], param)
+    d = _describe(args.stats[0], param, differing)
     but = f"the defaults but the {param}" + (f", and {d['other']}" if d["other"] else "")
-    what = args.what or (f"D_s/<D_b> = {d['a']:g}, R = {d['R']:g}, seed {d['seed']}, delta {d['delta']:g}, "
+    if differing:
+        but += " (" + "; ".join(f"{k} {', '.join(v)} in different files" for k, v in differing.items()) + ")"
+    at = "" if param == "adhesion" else f"D_s/<D_b> = {d['a']:g}, "  # the study's own value is per file
+    what = args.what or (f"{at}R = {d['R']:g}, seed {d['seed']}, delta {d['delta']:g}, "
                          f"{d['outlines']} outlines, {but}; peak of <M_av> per realisation "
                          "(in each statistics file's row order, lattice_seeds) and the pooled d_c with its bootstrap "
                          "error")
@@ -310,8 +316,7 @@ def main(argv=None):
             label = args.rest_label or (f"{rp['contact_outlines']} outlines, K = {r['attrs']['samples']}, "
                                         f"{param} {rp[param]:g}")
             rest = {param: rp[param], "d_c": r["critical"]["d_c"], "d_c_err": r["critical"]["d_c_err"], "label": label}
-        title = args.title or (f"R = {d['R']:g}, D_s/<D_b> = {d['a']:g}, {d['outlines']} outlines ({d['device']}); "
-                               "grey: one lattice")
+        title = args.title or (f"R = {d['R']:g}, {at}{d['outlines']} outlines ({d['device']}); grey: one lattice")
         plot(summary, rest, args.plot, title, param)
         print(f"wrote {args.plot}")
 

@@ -476,6 +476,18 @@ def test_rate_study_of_another_parameter(tmp_path, capsys, monkeypatch):
         round(a - b, 3) for a, b in zip(low["peaks_per_realisation"], high["peaks_per_realisation"])]
     assert p["compare_stats(reference=high, other=low)"]["paired"] and png.stat().st_size > 10_000
     assert "warning: rate differs between the files: 0.0002, 0.0004" in study(stats[0.1], stats[0.4])
+    assert "the defaults but the damping, and eps_max 0.1 (rate 0.0002, 0.0004 in different files);" \
+        in json.loads(out.read_text())["what"]
+    # --param adhesion: the description names no single D_s/<D_b>, only what the files share
+    run, stats_a = tmp_path / "a0.3.h5", tmp_path / "a0.3_stats.h5"
+    assert cli.main(["run", *common, "--adhesion", "0.3", "--rate", "2e-4", "-o", str(run)]) == 0
+    assert cli.main(["analyze", str(run), "-o", str(stats_a), "--step", "0.005", "--bootstrap", "10", "--no-plot"]) == 0
+    monkeypatch.setattr(sys, "argv", ["rate_study.py", str(stats_a), str(stats[0.1]), "--param", "adhesion",
+                                      "--out", str(out), "--plot", str(png)])
+    runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
+    summary = json.loads(out.read_text())
+    assert [e["adhesion"] for e in summary["values"]] == [0.08, 0.3] and summary["pairs"][0]["rows"] == 2
+    assert summary["what"].startswith("R = 5, seed") and "D_s/<D_b> =" not in summary["what"]
     monkeypatch.setattr(sys, "argv", ["rate_study.py", str(stats[0.1]), "--param", "contact_outlines", "--out", str(out)])
     with pytest.raises(SystemExit, match="no number for contact_outlines"):  # a study needs numbers
         runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
