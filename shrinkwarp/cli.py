@@ -136,8 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
                      "(the jobs of one sweep grid point, or realisations run one by one with --first-sample)")
     ana.add_argument("-o", "--output", type=Path, default=None,
                      help="statistics file (default: RUN_stats.h5; needed with several run files)")
-    ana.add_argument("--relative-sources", action="store_true",
-                     help="record the run files relative to the statistics file's folder, not as absolute paths")
+    where = ana.add_mutually_exclusive_group()
+    where.add_argument("--relative-sources", dest="relative_sources", action="store_true", default=True,
+                       help="record the run files relative to the statistics file's folder (the default: no "
+                       "machine's folders in a file that is shared or committed)")
+    where.add_argument("--absolute-sources", dest="relative_sources", action="store_false",
+                       help="record the run files as absolute paths (a statistics file that moves without its runs)")
     ana.add_argument("--step", default="0.002", help="damage grid spacing (default 0.002)")
     ana.add_argument("--bootstrap", default="200", help="bootstrap resamples for the error of d_c (default 200)")
     ana.add_argument("--pm-damages", default=None, help="comma-separated damages for p(m) (default 0.5, 1, 1.5 x d_c)")

@@ -122,8 +122,9 @@ def test_analyze_refuses_to_write_over_a_run_file(perc_file, tmp_path, capsys):
 def test_analyze_pools_run_files_and_records_them_relative(perc_file, tmp_path, capsys):
     """Realisations 0-3 and 4-7 run apart, analysed together, are the eight of one run (same
     lattices, same rows, same d_c and bootstrap); --relative-sources names the runs from the
-    statistics file's folder, links followed (written through a linked folder, read from its
-    target), which resolve_source turns back into the files."""
+    statistics file's folder (the default), links followed (written through a linked folder, read
+    from its target), which resolve_source turns back into the files; --absolute-sources names
+    them as absolute paths."""
     runs = tmp_path / "runs"
     runs.mkdir()
     parts = [runs / "a.h5", runs / "b.h5"]
@@ -134,8 +135,8 @@ def test_analyze_pools_run_files_and_records_them_relative(perc_file, tmp_path, 
     (tmp_path / "link").symlink_to(tmp_path / "deep" / "stats")
     one, both = tmp_path / "one.h5", tmp_path / "link" / "both.h5"
     common = ["--step", "0.005", "--bootstrap", "20", "--no-plot"]
-    assert cli.main(["analyze", str(perc_file), "-o", str(one), *common]) == 0
-    assert cli.main(["analyze", *map(str, parts), "-o", str(both), "--relative-sources", *common]) == 0
+    assert cli.main(["analyze", str(perc_file), "-o", str(one), "--absolute-sources", *common]) == 0
+    assert cli.main(["analyze", *map(str, parts), "-o", str(both), *common]) == 0
     a, b = read_stats(one), read_stats(both)
     np.testing.assert_array_equal(a["per_realisation"]["lattice_seed"], b["per_realisation"]["lattice_seed"])
     np.testing.assert_array_equal(a["per_realisation"]["m_av"], b["per_realisation"]["m_av"])
@@ -153,8 +154,8 @@ def test_analyze_pools_run_files_and_records_them_relative(perc_file, tmp_path, 
     beside = runs / "ab_stats.h5"
     assert cli.main(["analyze", *map(str, parts), "-o", str(beside), "--relative-sources", *common]) == 0
     assert json.loads(read_stats(beside)["attrs"]["sources_json"]) == ["a.h5", "b.h5"]
-    # the default stays absolute; a relative name without the marker (older files, cut by hand)
-    # is taken as recorded, from the caller's folder
+    # absolute on request; a relative name without the marker (older files, cut by hand) is
+    # taken as recorded, from the caller's folder
     assert json.loads(a["attrs"]["sources_json"]) == [str(perc_file.resolve())]
     assert "sources_relative_to" not in a["attrs"]
     assert resolve_source(one, a["attrs"]["source"], a["attrs"]) == perc_file.resolve()

@@ -510,7 +510,7 @@ def test_strip_source_paths(tmp_path, capsys, monkeypatch):
                          "-o", str(runs[-1])]) == 0
     stats = tmp_path / "pooled_stats.h5"
     assert cli.main(["analyze", *map(str, runs), "-o", str(stats), "--step", "0.01", "--bootstrap", "20",
-                     "--no-plot"]) == 0
+                     "--no-plot", "--absolute-sources"]) == 0
     with h5py.File(stats, "r+") as f:
         # as a diverged realisation of run 4 would be recorded (none diverges in percolation)
         f.attrs["excluded_json"] = json.dumps([f"{runs[1]}:00002"])

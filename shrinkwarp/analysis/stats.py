@@ -173,13 +173,13 @@ def _flatten(prefix, obj, attrs):
             attrs[f"{prefix}{key}"] = "none" if value is None else value
 
 
-def write_stats(analysis: Analysis, path, *, relative_sources: bool = False) -> Path:
+def write_stats(analysis: Analysis, path, *, relative_sources: bool = True) -> Path:
     """Write the statistics file atomically.
 
-    The run files it came from are recorded as absolute paths, or with ``relative_sources``
-    relative to the statistics file's folder (a file kept beside its runs, or committed with a
-    results folder, then names them without this machine's paths; the attribute
-    ``sources_relative_to = "statistics folder"`` says so); ``resolve_source`` reads either back.
+    The run files it came from are recorded relative to the statistics file's folder (a file kept
+    beside its runs, or committed with a results folder, names them without this machine's paths;
+    the attribute ``sources_relative_to = "statistics folder"`` says so), or as absolute paths
+    with ``relative_sources=False``; ``resolve_source`` reads either back.
     Links are followed on both sides. A run file with no relative path from there (another
     drive) is recorded as an absolute path.
     """
