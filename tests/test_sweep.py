@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
-from shrinkwarp.params import DYNAMIC_SOLVER_VERSION, ParameterError
+from shrinkwarp.params import DYNAMIC_SOLVER_VERSION, ParameterError, Params
 from shrinkwarp.io import RunFileError
 from shrinkwarp.run import checkpoint_path, load_checkpoint, run_ensemble
 from shrinkwarp.sweep import expand_jobs, load_campaign, local_cluster, run_sweep
@@ -310,12 +310,14 @@ def test_paper_campaign_damage_ranges():
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
-    # weak adhesion to 0.4 too: at R = 30, 1e-3 peaks at d = 0.28 (docs/validation.md)
     expected = {0.001: 0.4, 0.0016: 0.4, 0.008: 0.4, 0.02: 0.4, 0.08: 0.4, 0.3: 0.8, 1.0: 0.8, 5.0: 0.8}
-    # shrunk contact outlines: weak adhesion ran to eps_max at R = 15, the middle needs 1.34x rest
-    strain = {0.001: 0.3, 0.0016: 0.3, 0.008: 0.3, 0.02: 0.3, 0.08: 0.035, 0.3: 0.035, 1.0: 0.035, 5.0: 0.014}
+    # shrunk contact outlines: weak adhesion stops at the shrinkage limit 0.1, its <M_av> peak long
+    # before (R = 60, K = 20; docs/validation.md); the others keep the default limit
+    eps_max = {a: 0.1 if a <= 0.02 else Params().eps_max for a in expected}
+    strain = {0.001: 0.1, 0.0016: 0.1, 0.008: 0.1, 0.02: 0.1, 0.08: 0.034, 0.3: 0.035, 1.0: 0.029, 5.0: 0.014}
     jobs = expand_jobs(load_campaign(path), root=path.parent)
     assert all(j.params.d_max == expected[j.params.adhesion] for j in jobs)
+    assert all(j.params.eps_max == eps_max[j.params.adhesion] for j in jobs)
     assert {j.params.adhesion for j in jobs} == set(expected)
     assert all(j.strain_estimate == strain[j.params.adhesion] for j in jobs)
 
