@@ -3,8 +3,9 @@
     python scripts/strip_source_paths.py docs/results/*/*_stats.h5 [--check]
 
 ``shrinkwarp analyze --absolute-sources`` (before 2026-12-21: ``analyze`` without
-``--relative-sources``) records the run files it pooled as absolute paths (``source``, ``sources_json`` and the entries of ``excluded_json``), which name folders of
-the machine that made them. For a statistics file committed without its runs this rewrites each
+``--relative-sources``) records the run files it pooled as absolute paths (``source``,
+``sources_json`` and the entries of ``excluded_json``), which name folders of the machine that
+made them. For a statistics file committed without its runs this rewrites each
 absolute path as the file's name (relative names are kept), the convention of the older hand-cut
 files: ``resolve_source`` then looks for it in the folder the caller works in. The file is copied
 object by object into a new one, so that no old path stays behind in its free space, and the new
