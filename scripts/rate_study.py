@@ -18,8 +18,9 @@ of the peaks on their common lattices and ``compare_stats`` (reference: the fast
 that cannot be compared gets its reason. Each realisation's steps, final shrinkage, shrinkage at
 its peak and wall time are read from its run file where that is here (``resolve_source``); where
 it is not, the row of the summary being replaced (``--out``, same statistics file name, same
-lattice seed and peak) is kept, and lattice seeds with neither are listed under
-``realisations_missing``.
+lattice seed and peak) is kept, then the statistics file's own record of its runs (written by
+``analyze`` since 2026-12-21: no wall time, ``file`` null), and lattice seeds with none of these are
+listed under ``realisations_missing``.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from shrinkwarp.analysis.compare import (
     compare_stats,
     realisation_seeds,
 )
-from shrinkwarp.analysis.stats import read_stats, resolve_source
+from shrinkwarp.analysis.stats import read_stats, resolve_source, strain_at_damage
 from shrinkwarp.params import Params, saved_params
 
 
@@ -85,13 +86,11 @@ def run_details(path: Path, peak_by_seed: dict) -> dict:
             seed = int(g.attrs["lattice_seed"])
             if seed not in peak_by_seed:
                 continue
-            strains = g["breaks/strain"][()]
-            n = round(peak_by_seed[seed] * int(g.attrs["num_beams"]))
+            at_peak = strain_at_damage(g["breaks/strain"][()], int(g.attrs["num_beams"]), peak_by_seed[seed])
             row = {"file": path.name, "lattice_seed": seed, "final_step": int(g.attrs["final_step"]),
                    "final_damage": _r(g.attrs["final_damage"]),
                    "final_strain": _r(g.attrs.get("final_strain", float("nan"))),
-                   "stop_reason": str(g.attrs["stop_reason"]),
-                   "strain_at_peak": _r(strains[min(max(n, 1), len(strains)) - 1]) if len(strains) else None}
+                   "stop_reason": str(g.attrs["stop_reason"]), "strain_at_peak": _r(at_peak)}
             # the file's wall time is a realisation's only where the file holds one
             row["wall_time_s" if len(groups) == 1 else "file_wall_time_s"] = _r(f.attrs.get("wall_time", float("nan")), 1)
             out[seed] = row
@@ -131,6 +130,23 @@ def summarise(path: Path, previous: dict, param: str = "rate") -> dict:
         old_peaks = old.get("peaks_per_realisation", [])
         if seed in peak_by_seed and seed not in details and k < len(old_peaks) \
                 and old_peaks[k] == _r(peak_by_seed[seed], 3):
+            details[seed] = row
+    # the rest from the statistics file's own record of its runs (files written since 2026-12-21)
+    per = stats["per_realisation"]
+    if "final_step" in per:
+        top = np.argmax(per["m_av"], axis=1)
+        for k, seed in enumerate(seeds):
+            if seed in details:
+                continue
+            row = {"file": None, "lattice_seed": seed, "final_step": int(per["final_step"][k])}
+            for key in ("final_damage", "final_strain"):
+                if key in per:
+                    row[key] = _r(per[key][k])
+            if "stop_reason" in per:
+                row["stop_reason"] = str(per["stop_reason"][k])
+            if "strain" in per:
+                row["strain_at_peak"] = _r(per["strain"][k, top[k]])
+            row["from"] = "statistics file"
             details[seed] = row
     missing = [seed for seed in seeds if seed not in details]
     if len(missing) < len(seeds):

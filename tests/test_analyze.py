@@ -164,3 +164,41 @@ def test_analyze_pools_run_files_and_records_them_relative(perc_file, tmp_path, 
     capsys.readouterr()
     assert cli.main(["analyze", *map(str, parts), *common]) == 2
     assert "given (-o) when several run files are pooled" in capsys.readouterr().err
+
+
+def test_stats_record_how_each_run_ended_and_when_it_reached_each_damage(perc_file, tmp_path):
+    """Two run files pooled: per realisation the statistics file keeps its run file's final step,
+    damage, shrinkage and stop reason, and the shrinkage at each damage of the grid, which is that
+    of the last break counted by the fragment curves there (counted here by a search over the
+    break damages); a percolation file has no shrinkage, so neither has its statistics file."""
+    common = ["--radius", "5", "--d-max", "0.35", "--rate", "4e-4", "--eps-max", "0.1", "--snapshot-damages", "",
+              "--device", "cpu", "--no-plot", "--quiet"]
+    runs = [tmp_path / "a.h5", tmp_path / "b.h5"]
+    assert cli.main(["run", *common, "--samples", "2", "-o", str(runs[0])]) == 0
+    assert cli.main(["run", *common, "--samples", "1", "--first-sample", "2", "-o", str(runs[1])]) == 0
+    out = tmp_path / "ab_stats.h5"
+    assert cli.main(["analyze", *map(str, runs), "-o", str(out), "--step", "0.005", "--bootstrap", "5",
+                     "--no-plot"]) == 0
+    stats = read_stats(out)
+    per, damage = stats["per_realisation"], stats["curves"]["damage"]
+    groups = []
+    for run in runs:
+        with h5py.File(run) as f:
+            groups += [(dict(g.attrs), g["breaks/strain"][()]) for _, g in sorted(f["realisations"].items())]
+    assert len(groups) == 3 and per["strain"].shape == (3, len(damage))
+    for k, (attrs, strain) in enumerate(groups):
+        assert per["lattice_seed"][k] == attrs["lattice_seed"] and per["final_step"][k] == attrs["final_step"]
+        assert per["final_damage"][k] == attrs["final_damage"] and per["final_strain"][k] == attrs["final_strain"]
+        assert per["stop_reason"][k] == attrs["stop_reason"] == "d_max"
+        # breaks counted at d: those with i / N_B <= d (i = 1, 2, ...)
+        counted = np.searchsorted(np.arange(1, len(strain) + 1) / attrs["num_beams"], damage + 1e-12, side="right")
+        expected = np.where(counted > 0, strain[np.maximum(counted, 1) - 1], np.nan)
+        np.testing.assert_array_equal(per["strain"][k], expected)
+        reached = per["strain"][k][counted > 0]  # NaN before the first break only
+        assert np.isnan(per["strain"][k, 0]) and len(reached) > 0.9 * len(damage) and np.all(np.diff(reached) >= 0)
+        assert per["strain"][k, -1] <= attrs["final_strain"]
+    perc = tmp_path / "perc_stats.h5"
+    assert cli.main(["analyze", str(perc_file), "-o", str(perc), "--step", "0.01", "--bootstrap", "5", "--no-plot"]) == 0
+    per = read_stats(perc)["per_realisation"]
+    assert len(per["final_step"]) == 8 and set(per["stop_reason"]) == {"d_max"}
+    assert "strain" not in per and "final_strain" not in per

@@ -408,12 +408,25 @@ def test_rate_study_script(tmp_path, capsys, monkeypatch):
     slow_run.unlink()
     _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
     assert json.loads(out.read_text()) == summary
-    out.unlink()  # and without a summary to keep them from, the missing rows are named
+    out.unlink()  # without a summary to keep them from, the statistics files' own records serve
+    _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
+    again = json.loads(out.read_text())
+    assert "realisations_missing" not in again["rates"][0] and "realisations_missing" not in again["rates"][1]
+    assert [r["file"] for r in again["rates"][1]["realisations"]] == [None, "fast_r0.h5"]
+    for old_rows, new_rows in ((rows, again["rates"][0]["realisations"]),
+                               (fast["realisations"][:1], again["rates"][1]["realisations"][:1])):
+        for a, b in zip(old_rows, new_rows):  # the same as from the run files, but the wall time
+            assert b["from"] == "statistics file"
+            assert {k: b[k] for k in ("lattice_seed", "final_step", "final_damage", "final_strain", "stop_reason",
+                                      "strain_at_peak")} == {k: a[k] for k in b if k not in ("file", "from")}
+    with h5py.File(fast_stats, "r+") as f:  # a statistics file of before these records: the rows are named
+        for name in ("final_step", "final_damage", "final_strain", "stop_reason", "strain"):
+            del f["per_realisation"][name]
+    out.unlink()
     _run(SCRIPTS / "rate_study.py", argv, capsys, monkeypatch)
     again = json.loads(out.read_text())
     assert again["rates"][1]["realisations_missing"] == [fast["lattice_seeds"][0]]
     assert [r["file"] for r in again["rates"][1]["realisations"]] == ["fast_r0.h5"]
-    assert "realisations" not in again["rates"][0]
     copy = tmp_path / "other" / "slow2_stats.h5"  # two files of one rate are refused
     copy.parent.mkdir()
     copy.write_bytes(slow_stats.read_bytes())
@@ -545,8 +558,10 @@ def test_strip_source_paths(tmp_path, capsys, monkeypatch):
             assert np.array_equal(after["attrs"][key], value, equal_nan=numeric), key
     for group in ("curves", "per_realisation"):
         assert before[group].keys() == after[group].keys()
-        for key in before[group]:
-            assert np.array_equal(before[group][key], after[group][key], equal_nan=True), (group, key)
+        for key in before[group]:  # stop_reason is text
+            numeric = np.asarray(before[group][key]).dtype.kind in "fc"
+            assert np.array_equal(before[group][key], after[group][key], equal_nan=numeric), (group, key)
+        assert group == "curves" or "stop_reason" in before[group]
     assert np.array_equal(before["critical"]["boot_d_c"], after["critical"]["boot_d_c"])
     assert len(before["distributions"]) == len(after["distributions"])
     # nothing left to cut: untouched, and --check passes; --compact copies it all the same

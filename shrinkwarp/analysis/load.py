@@ -28,7 +28,8 @@ class RunData:
         params: the run's parameters as a dict.
         histories: one FragmentHistory per realisation, in file order.
         realisations: per realisation, its attributes and the arrays the pictures need
-            (beam_cells, cell_area, break order and the lattice group name).
+            (beam_cells, cell_area, break order, the shrinkage of each break where the file
+            records it, and the lattice group name).
         excluded: names of realisations left out because they diverged (their states after the
             divergence mean nothing).
         paths: every file the realisations come from (one, or the jobs pooled by ``load_runs``);
@@ -81,6 +82,8 @@ def load_run(path) -> RunData:
             beam_cells = _read(g["lattice"], "beam_cells", path)
             cell_area = _read(g["lattice"], "cell_area", path)
             order = _read(g["breaks"], "beam", path)
+            # the shrinkage of each break (NaN in percolation files; older files may lack it)
+            strain = g["breaks"]["strain"][()] if "strain" in g["breaks"] else None
             try:
                 history = fragment_history(beam_cells, cell_area, order)
             except (ValueError, IndexError) as exc:
@@ -93,6 +96,7 @@ def load_run(path) -> RunData:
                     "beam_cells": beam_cells,
                     "cell_area": cell_area,
                     "break_order": order,
+                    "break_strain": strain,
                     "path": str(path),
                 }
             )

@@ -11,7 +11,12 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
     /per_realisation/  m_max, m_av: (K, G) the curve of every realisation (for bootstraps);
-                       lattice_seed: (K,) which realisation each row is (for pairing)
+                       lattice_seed: (K,) which realisation each row is (for pairing);
+                       final_step, final_damage, final_strain, stop_reason: (K,) how each run
+                       ended; strain: (K, G) the shrinkage at which each realisation reached
+                       each damage of the grid (``strain_at_damage``; NaN at d = 0). Each only
+                       where every run file pooled records it (files written before
+                       2026-12-21 have none of these five)
     /critical       attrs d_c, d_c_err, d_second, d_second_err, peak_m_av, n_boot, d_c_on_edge,
                     d_second_on_edge, boot_on_edge, boot_p16, boot_p50, boot_p84 (see
                     ``CriticalDamage``; files written before these were added lack them);
@@ -30,6 +35,7 @@ import os
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 from .. import __version__
@@ -39,7 +45,7 @@ from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_runs
 
 __all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "resolve_source", "pooled_masses",
-           "mass_distribution"]
+           "mass_distribution", "strain_at_damage", "run_details"]
 
 STATS_FORMAT = "shrinkwarp.stats"
 STATS_VERSION = 1
@@ -161,6 +167,39 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
     )
 
 
+def strain_at_damage(break_strain, num_beams: int, damage) -> np.ndarray:
+    """The shrinkage at which a realisation reached each of ``damage``: that of its break number
+    ``floor(d N_B)``, the state the fragment curves give at d (``FragmentHistory.at``); NaN at
+    d = 0 (no break yet) and beyond its last break."""
+    strain = np.asarray(break_strain, dtype=float)
+    n = np.floor(np.asarray(damage, dtype=float) * num_beams + 1e-9).astype(np.int64)
+    out = np.full(n.shape, np.nan)
+    ok = (n >= 1) & (n <= len(strain))
+    out[ok] = strain[n[ok] - 1]
+    return out
+
+
+def run_details(run: RunData, damage) -> dict:
+    """Per realisation of ``run`` (rows as in its analysis): ``final_step``, ``final_damage``,
+    ``final_strain``, ``stop_reason`` and the ``strain`` (K, G) at each damage of the grid, each
+    where every realisation records it (``final_strain`` not in percolation files, ``strain``
+    only where some break has a shrinkage)."""
+    rows = run.realisations
+    out = {}
+    for key, dtype in (("final_step", np.int64), ("final_damage", np.float64), ("final_strain", np.float64)):
+        values = [r["attrs"].get(key) for r in rows]
+        if all(v is not None for v in values):
+            out[key] = np.asarray(values, dtype=dtype)
+    reasons = [r["attrs"].get("stop_reason") for r in rows]
+    if all(v is not None for v in reasons):
+        out["stop_reason"] = [attr_text(v) for v in reasons]
+    strains = [r.get("break_strain") for r in rows]
+    if all(x is not None for x in strains) and any(np.isfinite(x).any() for x in strains):
+        out["strain"] = np.array([strain_at_damage(x, int(r["attrs"]["num_beams"]), damage)
+                                  for x, r in zip(strains, rows)])
+    return out
+
+
 def _flatten(prefix, obj, attrs):
     if is_dataclass(obj):
         obj = asdict(obj)
@@ -224,6 +263,13 @@ def write_stats(analysis: Analysis, path, *, relative_sources: bool = True) -> P
         seeds = [real["attrs"].get("lattice_seed") for real in run.realisations]
         if all(seed is not None for seed in seeds):  # which realisation each row is (for pairing)
             per["lattice_seed"] = np.array(seeds, dtype=np.int64)
+        # how each run ended and when it reached each damage: the run details of a study whose
+        # run files are gone (kept on a GPU machine, say)
+        for name, value in run_details(run, analysis.curves.damage).items():
+            if name == "stop_reason":
+                per.create_dataset(name, data=np.array(value, dtype=object), dtype=h5py.string_dtype())
+            else:
+                per.create_dataset(name, data=value, compression="gzip" if np.ndim(value) == 2 else None)
         c = f.create_group("critical")
         crit = analysis.critical
         for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot", "d_c_on_edge",
@@ -275,7 +321,8 @@ def read_stats(path) -> dict:
         out = {
             "attrs": dict(f.attrs),
             "curves": {k: v[()] for k, v in f["curves"].items()},
-            "per_realisation": {k: v[()] for k, v in f["per_realisation"].items()},
+            "per_realisation": {k: (v.asstr()[()] if h5py.check_string_dtype(v.dtype) else v[()])
+                                for k, v in f["per_realisation"].items()},
             "critical": {**dict(f["critical"].attrs), "boot_d_c": f["critical"]["boot_d_c"][()]},
             "distributions": [
                 {**dict(g.attrs), **{k: v[()] for k, v in g.items()}} for _, g in sorted(f["distributions"].items())
