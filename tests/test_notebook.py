@@ -32,4 +32,5 @@ def test_notebook_runs_on_tiny_data(tmp_path, monkeypatch):
     assert "making tiny data" in text and "3 statistics files" in text
     assert "joint collapse" in text  # format_table of the rerun collapse
     images = sum("image/png" in out.get("data", {}) for c in nb.cells if c.cell_type == "code" for out in c.outputs)
-    assert images >= 6  # curves, fig. 6, pattern, p(m), the two collapses and d_c(R)
+    assert "no pattern" not in text  # the run file found from the statistics file's own record
+    assert images >= 7  # curves, fig. 6, pattern, p(m), the two collapses and d_c(R)
