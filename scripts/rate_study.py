@@ -9,7 +9,8 @@ identified by lattice seed) -> a JSON summary and a figure of the peaks of <M_av
 ``--param damping`` (or any other numeric parameter of ``Params``) does the same for files that
 differ in that parameter instead: the summary's list is then ``values`` and a pair's ends ``low``
 and ``high`` (for the rate: ``rates``, ``slow`` and ``fast``). Parameters other than the one
-studied that differ between the files are named on stderr.
+studied that differ between the files are named on stderr and in the description, and left out
+of the title.
 
 Per rate: the pooled d_c with its bootstrap error, each realisation's peak of <M_av> on the damage
 grid, their mean and standard error. Per pair of neighbouring rates (and the slowest and fastest
@@ -19,8 +20,10 @@ that cannot be compared gets its reason. Each realisation's steps, final shrinka
 its peak and wall time are read from its run file where that is here (``resolve_source``); where
 it is not, the row of the summary being replaced (``--out``, same statistics file name, same
 lattice seed and peak) is kept, then the statistics file's own record of its runs (written by
-``analyze`` since 2026-12-21: no wall time, ``file`` null), and lattice seeds with none of these are
-listed under ``realisations_missing``.
+``analyze`` since 2026-12-21: no wall time, ``file`` null, ``"from": "statistics file"``), and
+lattice seeds with none of these are listed under ``realisations_missing``. (Rows kept from a
+summary made before 2026-12-21 may give the shrinkage at the peak one break off: it was then the
+break ``round(d N_B)``, now ``floor(d N_B)`` as the curves count it.)
 """
 
 from __future__ import annotations
@@ -139,13 +142,10 @@ def summarise(path: Path, previous: dict, param: str = "rate") -> dict:
             if seed in details:
                 continue
             row = {"file": None, "lattice_seed": seed, "final_step": int(per["final_step"][k])}
-            for key in ("final_damage", "final_strain"):
-                if key in per:
-                    row[key] = _r(per[key][k])
-            if "stop_reason" in per:
-                row["stop_reason"] = str(per["stop_reason"][k])
-            if "strain" in per:
-                row["strain_at_peak"] = _r(per["strain"][k, top[k]])
+            for key in ("final_damage", "final_strain"):  # the keys of a run file's row, None where absent
+                row[key] = _r(per[key][k]) if key in per else None
+            row["stop_reason"] = str(per["stop_reason"][k]) if "stop_reason" in per else None
+            row["strain_at_peak"] = _r(per["strain"][k, top[k]]) if "strain" in per else None
             row["from"] = "statistics file"
             details[seed] = row
     missing = [seed for seed in seeds if seed not in details]
@@ -256,6 +256,12 @@ def _index_of(rates: list, param: str, text: str, spec: str) -> int:
     raise SystemExit(f"rate_study: --pair {spec}: no statistics file at {param} {value:g} ({known})")
 
 
+def _shown(canonical: str) -> str:
+    """A value of ``_differing`` as text: 30 for 30.0, rest for "rest"."""
+    v = json.loads(canonical)
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
 def _differing(paths: list[Path], param: str) -> dict:
     """Parameters other than ``param`` (and bookkeeping) that are not the same in every file."""
     def canonical(v):  # 30 and 30.0 are one radius
@@ -274,7 +280,7 @@ def main(argv=None):
     ap.add_argument("--rest-label", default=None, help="its legend (default: its outlines, K and rate)")
     ap.add_argument("--out", type=Path, required=True, help="the JSON summary")
     ap.add_argument("--plot", type=Path, default=None, help="the figure (PNG)")
-    ap.add_argument("--title", default=None, help="the figure's title (default: R, adhesion, outlines, device)")
+    ap.add_argument("--title", default=None, help="the figure's title (default: R, adhesion, outlines where one value, device)")
     ap.add_argument("--what", default=None, help="the summary's description (default: from the parameters)")
     ap.add_argument("--pair", action="append", default=[], metavar="SLOW:FAST",
                     help="compare these two rates (values) as well (repeatable), e.g. 1e-5:4e-5")
@@ -294,7 +300,7 @@ def main(argv=None):
                              f"per {param}")
     differing = _differing(args.stats, param)
     for key, values in differing.items():
-        print(f"rate_study: warning: {key} differs between the files: {', '.join(values)}", file=sys.stderr)
+        print(f"rate_study: warning: {key} differs between the files: {', '.join(map(_shown, values))}", file=sys.stderr)
     rates = [e for e, _ in entries]
     pairs = [(i, i + 1) for i in range(len(entries) - 1)]
     full = [i for i, e in enumerate(rates) if e["K"] == max(x["K"] for x in rates)]
@@ -312,10 +318,14 @@ def main(argv=None):
     d = _describe(args.stats[0], param, differing)
     but = f"the defaults but the {param}" + (f", and {d['other']}" if d["other"] else "")
     if differing:
-        but += " (" + "; ".join(f"{k} {', '.join(v)} in different files" for k, v in differing.items()) + ")"
-    at = "" if param == "adhesion" else f"D_s/<D_b> = {d['a']:g}, "  # the study's own value is per file
-    what = args.what or (f"{at}R = {d['R']:g}, seed {d['seed']}, delta {d['delta']:g}, "
-                         f"{d['outlines']} outlines, {but}; peak of <M_av> per realisation "
+        but += " (" + "; ".join(f"{k} {', '.join(map(_shown, v))} in different files"
+                                for k, v in differing.items()) + ")"
+    # the parameters named by themselves, but those that are not one value in every file
+    varies = set(differing) | {param}
+    head = {"adhesion": f"D_s/<D_b> = {d['a']:g}", "radius": f"R = {d['R']:g}", "seed": f"seed {d['seed']}",
+            "delta": f"delta {d['delta']:g}", "contact_outlines": f"{d['outlines']} outlines"}
+    head = {k: v for k, v in head.items() if k not in varies}
+    what = args.what or (", ".join(head.values()) + f", {but}; peak of <M_av> per realisation "
                          "(in each statistics file's row order, lattice_seeds) and the pooled d_c with its bootstrap "
                          "error")
     summary = {"what": what, listed: rates, "pairs": [pair(entries[i][1], entries[j][1], param) for i, j in pairs]}
@@ -332,7 +342,8 @@ def main(argv=None):
             label = args.rest_label or (f"{rp['contact_outlines']} outlines, K = {r['attrs']['samples']}, "
                                         f"{param} {rp[param]:g}")
             rest = {param: rp[param], "d_c": r["critical"]["d_c"], "d_c_err": r["critical"]["d_c_err"], "label": label}
-        title = args.title or (f"R = {d['R']:g}, {at}{d['outlines']} outlines ({d['device']}); grey: one lattice")
+        shown = ", ".join(head[k] for k in ("radius", "adhesion", "contact_outlines") if k in head)
+        title = args.title or f"{shown} ({d['device']}); grey: one lattice"
         plot(summary, rest, args.plot, title, param)
         print(f"wrote {args.plot}")
 

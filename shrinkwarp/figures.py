@@ -311,10 +311,10 @@ class Pattern:
 
     def strain_at(self, damage: float) -> float:
         """Shrinkage strain at which damage d was reached (NaN for percolation or d = 0)."""
-        n = self.breaks_at(damage)
-        if n == 0 or len(self.break_strain) < n:
-            return math.nan
-        return float(self.break_strain[n - 1])
+        from .analysis.stats import strain_at_damage
+
+        self.breaks_at(damage)  # the range check
+        return strain_at_damage(self.break_strain, self.num_beams, damage)
 
 
 def read_pattern(path, realisation: int = 0) -> Pattern:

@@ -167,15 +167,18 @@ def test_analyze_pools_run_files_and_records_them_relative(perc_file, tmp_path, 
 
 
 def test_stats_record_how_each_run_ended_and_when_it_reached_each_damage(perc_file, tmp_path):
-    """Two run files pooled: per realisation the statistics file keeps its run file's final step,
-    damage, shrinkage and stop reason, and the shrinkage at each damage of the grid, which is that
-    of the last break counted by the fragment curves there (counted here by a search over the
-    break damages); a percolation file has no shrinkage, so neither has its statistics file."""
+    """Two run files pooled, one realisation marked diverged: per realisation left in, the
+    statistics file keeps its run file's final step, damage, shrinkage and stop reason, and the
+    shrinkage at each damage of the grid, which is that of the last break counted by the fragment
+    curves there (counted here by a search over the break damages); a percolation file has no
+    shrinkage, so neither has its statistics file."""
     common = ["--radius", "5", "--d-max", "0.35", "--rate", "4e-4", "--eps-max", "0.1", "--snapshot-damages", "",
               "--device", "cpu", "--no-plot", "--quiet"]
     runs = [tmp_path / "a.h5", tmp_path / "b.h5"]
     assert cli.main(["run", *common, "--samples", "2", "-o", str(runs[0])]) == 0
-    assert cli.main(["run", *common, "--samples", "1", "--first-sample", "2", "-o", str(runs[1])]) == 0
+    assert cli.main(["run", *common, "--samples", "2", "--first-sample", "2", "-o", str(runs[1])]) == 0
+    with h5py.File(runs[1], "r+") as f:  # rows must follow the realisations left in
+        f["realisations"][sorted(f["realisations"])[0]].attrs["stop_reason"] = "diverged"
     out = tmp_path / "ab_stats.h5"
     assert cli.main(["analyze", *map(str, runs), "-o", str(out), "--step", "0.005", "--bootstrap", "5",
                      "--no-plot"]) == 0
@@ -184,7 +187,8 @@ def test_stats_record_how_each_run_ended_and_when_it_reached_each_damage(perc_fi
     groups = []
     for run in runs:
         with h5py.File(run) as f:
-            groups += [(dict(g.attrs), g["breaks/strain"][()]) for _, g in sorted(f["realisations"].items())]
+            groups += [(dict(g.attrs), g["breaks/strain"][()]) for _, g in sorted(f["realisations"].items())
+                       if g.attrs["stop_reason"] != "diverged"]
     assert len(groups) == 3 and per["strain"].shape == (3, len(damage))
     for k, (attrs, strain) in enumerate(groups):
         assert per["lattice_seed"][k] == attrs["lattice_seed"] and per["final_step"][k] == attrs["final_step"]

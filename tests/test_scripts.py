@@ -365,7 +365,8 @@ def test_validation_summary_with_a_cut_line(tmp_path, capsys):
 def test_rate_study_script(tmp_path, capsys, monkeypatch):
     """Two rates on the same two lattices, the faster run one realisation per file and pooled in
     the other order: peaks paired by lattice seed, run details from the files; a run file gone,
-    its rows kept from the summary being replaced; one file per rate."""
+    its rows kept from the summary being replaced, and without that summary taken from the
+    statistics file's own record (named missing where the file has none); one file per rate."""
     import h5py
     import pytest
 
@@ -501,6 +502,9 @@ def test_rate_study_of_another_parameter(tmp_path, capsys, monkeypatch):
     summary = json.loads(out.read_text())
     assert [e["adhesion"] for e in summary["values"]] == [0.08, 0.3] and summary["pairs"][0]["rows"] == 2
     assert summary["what"].startswith("R = 5, seed") and "D_s/<D_b> =" not in summary["what"]
+    study(stats_a, stats[0.2])  # a named parameter that differs is not given the first file's value
+    what = json.loads(out.read_text())["what"]
+    assert what.startswith("R = 5, seed") and "(adhesion 0.08, 0.3 in different files)" in what
     monkeypatch.setattr(sys, "argv", ["rate_study.py", str(stats[0.1]), "--param", "contact_outlines", "--out", str(out)])
     with pytest.raises(SystemExit, match="no number for contact_outlines"):  # a study needs numbers
         runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")

@@ -15,8 +15,9 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                        final_step, final_damage, final_strain, stop_reason: (K,) how each run
                        ended; strain: (K, G) the shrinkage at which each realisation reached
                        each damage of the grid (``strain_at_damage``; NaN at d = 0). Each only
-                       where every run file pooled records it (files written before
-                       2026-12-21 have none of these five)
+                       where every run file pooled records it: final_strain and strain not
+                       from percolation runs, which have no shrinkage; files written before
+                       2026-12-21 have none of these five
     /critical       attrs d_c, d_c_err, d_second, d_second_err, peak_m_av, n_boot, d_c_on_edge,
                     d_second_on_edge, boot_on_edge, boot_p16, boot_p50, boot_p84 (see
                     ``CriticalDamage``; files written before these were added lack them);
@@ -167,16 +168,17 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
     )
 
 
-def strain_at_damage(break_strain, num_beams: int, damage) -> np.ndarray:
-    """The shrinkage at which a realisation reached each of ``damage``: that of its break number
-    ``floor(d N_B)``, the state the fragment curves give at d (``FragmentHistory.at``); NaN at
-    d = 0 (no break yet) and beyond its last break."""
+def strain_at_damage(break_strain, num_beams: int, damage):
+    """The shrinkage at which a realisation reached each of ``damage`` (an array, or one number
+    for a number): that of its break number ``floor(d N_B)``, the state the fragment curves give
+    at d (``FragmentHistory.at``); NaN at d = 0 (no break yet), beyond its last break, and where
+    the run records no shrinkage (percolation)."""
     strain = np.asarray(break_strain, dtype=float)
     n = np.floor(np.asarray(damage, dtype=float) * num_beams + 1e-9).astype(np.int64)
     out = np.full(n.shape, np.nan)
     ok = (n >= 1) & (n <= len(strain))
     out[ok] = strain[n[ok] - 1]
-    return out
+    return float(out) if out.ndim == 0 else out
 
 
 def run_details(run: RunData, damage) -> dict:
@@ -195,8 +197,8 @@ def run_details(run: RunData, damage) -> dict:
         out["stop_reason"] = [attr_text(v) for v in reasons]
     strains = [r.get("break_strain") for r in rows]
     if all(x is not None for x in strains) and any(np.isfinite(x).any() for x in strains):
-        out["strain"] = np.array([strain_at_damage(x, int(r["attrs"]["num_beams"]), damage)
-                                  for x, r in zip(strains, rows)])
+        # N_B as the curves count it (the fragment history's)
+        out["strain"] = np.array([strain_at_damage(x, h.num_beams, damage) for x, h in zip(strains, run.histories)])
     return out
 
 
@@ -313,7 +315,8 @@ def resolve_source(stats_path, source, attrs) -> Path:
 
 
 def read_stats(path) -> dict:
-    """Read a statistics file: {'attrs', 'curves': {name: array}, 'critical': {...}, 'distributions': [...]}."""
+    """Read a statistics file: {'attrs', 'curves': {name: array}, 'per_realisation': {name: array},
+    'critical': {...}, 'distributions': [...]}; text datasets (``stop_reason``) as arrays of str."""
     with open_checked(path, STATS_FORMAT, "statistics") as f:
         for group in ("curves", "per_realisation", "critical", "distributions"):
             if group not in f:
