@@ -197,10 +197,10 @@ def test_stats_record_how_each_run_ended_and_when_it_reached_each_damage(perc_fi
         # breaks counted at d: those with i / N_B <= d (i = 1, 2, ...)
         counted = np.searchsorted(np.arange(1, len(strain) + 1) / attrs["num_beams"], damage + 1e-12, side="right")
         expected = np.where(counted > 0, strain[np.maximum(counted, 1) - 1], np.nan)
-        np.testing.assert_array_equal(per["strain"][k], expected)
+        np.testing.assert_array_equal(per["strain"][k], expected.astype(np.float32))  # stored in single precision
         reached = per["strain"][k][counted > 0]  # NaN before the first break only
         assert np.isnan(per["strain"][k, 0]) and len(reached) > 0.9 * len(damage) and np.all(np.diff(reached) >= 0)
-        assert per["strain"][k, -1] <= attrs["final_strain"]
+        assert per["strain"][k, -1] <= np.float32(attrs["final_strain"])
     perc = tmp_path / "perc_stats.h5"
     assert cli.main(["analyze", str(perc_file), "-o", str(perc), "--step", "0.01", "--bootstrap", "5", "--no-plot"]) == 0
     per = read_stats(perc)["per_realisation"]

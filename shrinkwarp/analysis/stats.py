@@ -14,7 +14,7 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                        lattice_seed: (K,) which realisation each row is (for pairing);
                        final_step, final_damage, final_strain, stop_reason: (K,) how each run
                        ended; strain: (K, G) the shrinkage at which each realisation reached
-                       each damage of the grid (``strain_at_damage``; NaN at d = 0). Each only
+                       each damage of the grid (``strain_at_damage``, float32; NaN at d = 0). Each only
                        where every run file pooled records it: final_strain and strain not
                        from percolation runs, which have no shrinkage; files written before
                        2026-12-21 have none of these five
@@ -270,8 +270,10 @@ def write_stats(analysis: Analysis, path, *, relative_sources: bool = True) -> P
         for name, value in run_details(run, analysis.curves.damage).items():
             if name == "stop_reason":
                 per.create_dataset(name, data=np.array(value, dtype=object), dtype=h5py.string_dtype())
+            elif name == "strain":  # (K, G): single precision is ample for a shrinkage, and half the bytes
+                per.create_dataset(name, data=value.astype(np.float32), compression="gzip", shuffle=True)
             else:
-                per.create_dataset(name, data=value, compression="gzip" if np.ndim(value) == 2 else None)
+                per.create_dataset(name, data=value)
         c = f.create_group("critical")
         crit = analysis.critical
         for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot", "d_c_on_edge",
