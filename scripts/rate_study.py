@@ -325,7 +325,7 @@ def main(argv=None):
     head = {"adhesion": f"D_s/<D_b> = {d['a']:g}", "radius": f"R = {d['R']:g}", "seed": f"seed {d['seed']}",
             "delta": f"delta {d['delta']:g}", "contact_outlines": f"{d['outlines']} outlines"}
     head = {k: v for k, v in head.items() if k not in varies}
-    what = args.what or (", ".join(head.values()) + f", {but}; peak of <M_av> per realisation "
+    what = args.what or ("".join(f"{v}, " for v in head.values()) + f"{but}; peak of <M_av> per realisation "
                          "(in each statistics file's row order, lattice_seeds) and the pooled d_c with its bootstrap "
                          "error")
     summary = {"what": what, listed: rates, "pairs": [pair(entries[i][1], entries[j][1], param) for i, j in pairs]}
