@@ -46,7 +46,7 @@ from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_runs
 
 __all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "resolve_source", "pooled_masses",
-           "mass_distribution", "strain_at_damage", "run_details"]
+           "mass_distribution", "strain_at_damage", "realisation_records"]
 
 STATS_FORMAT = "shrinkwarp.stats"
 STATS_VERSION = 1
@@ -181,14 +181,15 @@ def strain_at_damage(break_strain, num_beams: int, damage):
     return float(out) if out.ndim == 0 else out
 
 
-def run_details(run: RunData, damage) -> dict:
-    """Per realisation of ``run`` (rows as in its analysis): ``final_step``, ``final_damage``,
-    ``final_strain``, ``stop_reason`` and the ``strain`` (K, G) at each damage of the grid, each
-    where every realisation records it (``final_strain`` not in percolation files, ``strain``
-    only where some break has a shrinkage)."""
+def realisation_records(run: RunData, damage) -> dict:
+    """Per realisation of ``run`` (rows as in its analysis): ``lattice_seed`` (for pairing),
+    ``final_step``, ``final_damage``, ``final_strain``, ``stop_reason`` and the ``strain`` (K, G)
+    at each damage of the grid, each where every realisation records it (``final_strain`` not in
+    percolation files, ``strain`` only where some break has a shrinkage)."""
     rows = run.realisations
     out = {}
-    for key, dtype in (("final_step", np.int64), ("final_damage", np.float64), ("final_strain", np.float64)):
+    for key, dtype in (("lattice_seed", np.int64), ("final_step", np.int64), ("final_damage", np.float64),
+                       ("final_strain", np.float64)):
         values = [r["attrs"].get(key) for r in rows]
         if all(v is not None for v in values):
             out[key] = np.asarray(values, dtype=dtype)
@@ -262,12 +263,9 @@ def write_stats(analysis: Analysis, path, *, relative_sources: bool = True) -> P
         per = f.create_group("per_realisation")
         for name in ("m_max", "m_av"):
             per.create_dataset(name, data=analysis.curves.per_realisation[name], compression="gzip")
-        seeds = [real["attrs"].get("lattice_seed") for real in run.realisations]
-        if all(seed is not None for seed in seeds):  # which realisation each row is (for pairing)
-            per["lattice_seed"] = np.array(seeds, dtype=np.int64)
-        # how each run ended and when it reached each damage: the run details of a study whose
-        # run files are gone (kept on a GPU machine, say)
-        for name, value in run_details(run, analysis.curves.damage).items():
+        # which realisation each row is (for pairing), how its run ended and when it reached each
+        # damage: the run details of a study whose run files are gone (kept on a GPU machine, say)
+        for name, value in realisation_records(run, analysis.curves.damage).items():
             if name == "stop_reason":
                 per.create_dataset(name, data=np.array(value, dtype=object), dtype=h5py.string_dtype())
             elif name == "strain":  # (K, G): single precision is ample for a shrinkage, and half the bytes
