@@ -312,14 +312,18 @@ def test_paper_campaign_damage_ranges():
     path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
     expected = {0.001: 0.4, 0.0016: 0.4, 0.008: 0.4, 0.02: 0.4, 0.08: 0.4, 0.3: 0.8, 1.0: 0.8, 5.0: 0.8}
     # shrunk contact outlines: weak adhesion stops at the shrinkage limit 0.1, its <M_av> peak long
-    # before (R = 60, K = 20; docs/validation.md); the others keep the default limit
+    # before (R = 60, K = 20; docs/validation.md); the others keep the default limit, and so do
+    # R = 30 at 1e-3 and 1.6e-3, whose damage hardly grows past its peaks by 0.1 (R = 30, K = 20)
     eps_max = {a: 0.1 if a <= 0.02 else Params().eps_max for a in expected}
     strain = {0.001: 0.1, 0.0016: 0.1, 0.008: 0.1, 0.02: 0.1, 0.08: 0.034, 0.3: 0.035, 1.0: 0.029, 5.0: 0.014}
+    long_weak = {(30, 0.001), (30, 0.0016)}
     jobs = expand_jobs(load_campaign(path), root=path.parent)
     assert all(j.params.d_max == expected[j.params.adhesion] for j in jobs)
-    assert all(j.params.eps_max == eps_max[j.params.adhesion] for j in jobs)
+    for j in jobs:
+        at = (j.params.radius, j.params.adhesion)
+        assert j.params.eps_max == (Params().eps_max if at in long_weak else eps_max[j.params.adhesion]), at
+        assert j.strain_estimate == (0.3 if at in long_weak else strain[j.params.adhesion]), at
     assert {j.params.adhesion for j in jobs} == set(expected)
-    assert all(j.strain_estimate == strain[j.params.adhesion] for j in jobs)
 
 
 def test_keys_may_use_hyphens_everywhere(tmp_path):
