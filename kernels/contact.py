@@ -7,6 +7,10 @@ such piece is one parametric interval of an edge (Cyrus-Beck clipping), so no sc
 needed and the cost is n_i * n_j edge tests. The points where an edge of cell i enters or leaves
 cell j are the crossings of the two outlines; when there are exactly two, the contact normal is
 perpendicular to the chord through them.
+
+Most broken beams whose cells may touch do not: ``apart`` is the cheap separating-axis test that
+``contact_force`` starts with, on its own, so that a kernel can sort out the few pairs that need
+the edge clipping before any thread does it (a warp runs as long as its slowest thread).
 """
 
 import warp as wp
@@ -15,7 +19,7 @@ wp.set_module_options({"enable_backward": False})
 
 
 def make_contact_funcs(scalar):
-    """Return ``contact_force`` for the floating-point type ``scalar``."""
+    """Return ``contact_force`` and ``apart`` for the floating-point type ``scalar``."""
     vec2 = wp.types.vector(2, scalar)
     mat22 = wp.types.matrix((2, 2), scalar)
     # Relative tolerance (per unit edge length and lattice spacing) below which a point counts as
@@ -127,6 +131,47 @@ def make_contact_funcs(scalar):
         return lo, hi
 
     @wp.func
+    def separated(
+        vertex_local: wp.array(dtype=vec2),
+        start_i: int,
+        count_i: int,
+        x_i: vec2,
+        turn_i: mat22,
+        rot_i: mat22,
+        start_j: int,
+        count_j: int,
+        x_j: vec2,
+        rot_j: mat22,
+        edge_normal: vec2,
+    ):
+        """Separating-axis test along the normal of the former shared edge, turned with cell i:
+        former neighbours that a crack has pulled apart are separated along it."""
+        axis = turn_i * edge_normal
+        lo_i, hi_i = extent(vertex_local, start_i, count_i, x_i, rot_i, axis)
+        lo_j, hi_j = extent(vertex_local, start_j, count_j, x_j, rot_j, axis)
+        return hi_i <= lo_j
+
+    @wp.func
+    def apart(
+        vertex_local: wp.array(dtype=vec2),
+        start_i: int,
+        count_i: int,
+        x_i: vec2,
+        phi_i: scalar,
+        start_j: int,
+        count_j: int,
+        x_j: vec2,
+        phi_j: scalar,
+        edge_normal: vec2,
+        size: scalar,
+    ):
+        """True if ``contact_force`` with these arguments returns zero by its first test (the
+        same arithmetic), before any edge clipping."""
+        turn_i = rotation(phi_i)
+        return separated(vertex_local, start_i, count_i, x_i, turn_i, size * turn_i,
+                         start_j, count_j, x_j, size * rotation(phi_j), edge_normal)
+
+    @wp.func
     def contact_force(
         vertex_local: wp.array(dtype=vec2),
         start_i: int,
@@ -156,13 +201,9 @@ def make_contact_funcs(scalar):
         rot_i = size * turn_i  # maps a rest vertex (relative to its centroid) to the current outline
         rot_j = size * rotation(phi_j)
         zero2 = vec2(scalar(0.0), scalar(0.0))
-        # Cheap rejection first (separating axis): former neighbours that a crack has pulled apart
-        # are separated along the normal of their former shared edge, turned with cell i. Most
-        # broken beams end here, without the n_i * n_j edge clipping.
-        axis = turn_i * edge_normal
-        lo_i, hi_i = extent(vertex_local, start_i, count_i, x_i, rot_i, axis)
-        lo_j, hi_j = extent(vertex_local, start_j, count_j, x_j, rot_j, axis)
-        if hi_i <= lo_j:
+        # Cheap rejection first (``apart``): most broken beams end here, without the n_i * n_j
+        # edge clipping.
+        if separated(vertex_local, start_i, count_i, x_i, turn_i, rot_i, start_j, count_j, x_j, rot_j, edge_normal):
             return zero2, scalar(0.0), scalar(0.0)
         a2_i, m6_i, crossings, c0, c1 = outline_in_other(
             vertex_local, start_i, count_i, x_i, rot_i, start_j, count_j, x_j, rot_j
@@ -189,4 +230,4 @@ def make_contact_funcs(scalar):
         torque_j = arm_j[0] * force_j[1] - arm_j[1] * force_j[0]
         return force_j, torque_i, torque_j
 
-    return contact_force
+    return contact_force, apart

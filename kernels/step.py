@@ -7,12 +7,14 @@ active flag). The Gear state in ``gear_u`` / ``gear_phi`` is the corrected state
 One step S -> S + 1 is a pass over the beams, the contacts of broken beams, a pass over the samples
 and a pass over the cells:
 
-    reset_count -> beam_pass -> contact_forces -> sample_pass -> step_cells -> advance_samples
+    reset_count -> beam_pass -> contact_screen -> contact_forces -> sample_pass -> step_cells
+    -> advance_samples
 
 ``beam_pass`` applies the breaking rule to the corrected state c_S of every intact beam (MODEL.md
 4) and lists the broken beams whose cells may touch at the predicted state p_{S+1}, in a candidate
-list of NSLOTS segments with one counter each (``reset_count`` empties it);
-``contact_forces`` computes their contacts; ``sample_pass`` takes snapshots of c_S, stops the
+list of NSLOTS segments with one counter each (``reset_count`` empties it and the next list);
+``contact_screen`` clears the candidates that a separating-axis test proves apart and lists the
+rest, whose contacts ``contact_forces`` computes; ``sample_pass`` takes snapshots of c_S, stops the
 samples whose c_S reached d_max or eps_max and chooses the next loading step (hold protocol).
 ``step_cells`` does, for its cell c, everything else: it walks c's incident beams (a per-cell CSR
 of beam "ends", each holding the beam's rest vector and width and a link to the neighbour), evaluates the beam loads at p_{S+1}, adds substrate
@@ -115,7 +117,7 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
     vec3 = wp.types.vector(3, scalar)
     vec4 = wp.types.vector(4, scalar)
     beam_geometry, elastic_load, breaking_terms = make_beam_funcs(scalar)
-    contact_force = make_contact_funcs(scalar)
+    contact_force, apart = make_contact_funcs(scalar)
 
     @wp.func
     def next_load(hold_steps: int, step: int, load_step: int, last_break: int):
@@ -125,6 +127,27 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         if hold_steps > 0 and last_break >= 0 and step - last_break < hold_steps:
             return load_step
         return load_step + 1
+
+    @wp.func
+    def beam_frame(
+        b: int,
+        beam_cells: wp.array2d(dtype=int),
+        beam_rest_vector: wp.array(dtype=vec2),
+        beam_edge_midpoint: wp.array(dtype=vec2),
+        pos: wp.array(dtype=vec3),
+    ):
+        """Cells i, j of beam b and their centroids and rotations at positions ``pos``, in a frame
+        centred on the midpoint of the former shared edge: the overlap is a thin sliver along it,
+        so the Green's-theorem terms stay small and float32 rounding of the crossing points (large
+        along nearly parallel faces) multiplies no lever arm."""
+        i = beam_cells[b, 0]
+        j = beam_cells[b, 1]
+        pi = pos[i]
+        pj = pos[j]
+        midpoint = beam_edge_midpoint[b]
+        x_i = vec2(pi[0], pi[1]) - midpoint
+        x_j = beam_rest_vector[b] + vec2(pj[0], pj[1]) - midpoint
+        return i, j, x_i, pi[2], x_j, pj[2]
 
     @wp.func
     def beam_contact(
@@ -140,28 +163,67 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         size: scalar,
     ):
         """Contact of broken beam b at positions ``pos``: repulsion E_c A_ov / l0 (MODEL.md 3),
-        the outlines scaled by ``size`` about their centroids.
-
-        In a frame centred on the midpoint of the former shared edge: the overlap is a thin sliver
-        along it, so the Green's-theorem terms stay small and float32 rounding of the crossing
-        points (large along nearly parallel faces) multiplies no lever arm.
-        """
-        i = beam_cells[b, 0]
-        j = beam_cells[b, 1]
-        pi = pos[i]
-        pj = pos[j]
-        midpoint = beam_edge_midpoint[b]
-        x_i = vec2(pi[0], pi[1]) - midpoint
-        r0 = beam_rest_vector[b]
-        x_j = r0 + vec2(pj[0], pj[1]) - midpoint
+        the outlines scaled by ``size`` about their centroids (in the frame of ``beam_frame``)."""
+        i, j, x_i, phi_i, x_j, phi_j = beam_frame(b, beam_cells, beam_rest_vector, beam_edge_midpoint, pos)
         start_i = cell_vertex_start[i]
         start_j = cell_vertex_start[j]
         f, ti, tj = contact_force(
-            vertex_local, start_i, cell_vertex_start[i + 1] - start_i, x_i, pi[2],
-            start_j, cell_vertex_start[j + 1] - start_j, x_j, pj[2],
-            wp.length(r0), contact_modulus, beam_edge_normal[b], size,
+            vertex_local, start_i, cell_vertex_start[i + 1] - start_i, x_i, phi_i,
+            start_j, cell_vertex_start[j + 1] - start_j, x_j, phi_j,
+            wp.length(beam_rest_vector[b]), contact_modulus, beam_edge_normal[b], size,
         )
         return vec4(f[0], f[1], ti, tj)
+
+    @wp.func
+    def beam_apart(
+        b: int,
+        beam_cells: wp.array2d(dtype=int),
+        beam_rest_vector: wp.array(dtype=vec2),
+        beam_edge_normal: wp.array(dtype=vec2),
+        beam_edge_midpoint: wp.array(dtype=vec2),
+        cell_vertex_start: wp.array(dtype=int),
+        vertex_local: wp.array(dtype=vec2),
+        pos: wp.array(dtype=vec3),
+        size: scalar,
+    ):
+        """True if ``beam_contact`` of beam b is zero by its first, separating-axis test."""
+        i, j, x_i, phi_i, x_j, phi_j = beam_frame(b, beam_cells, beam_rest_vector, beam_edge_midpoint, pos)
+        start_i = cell_vertex_start[i]
+        start_j = cell_vertex_start[j]
+        return apart(
+            vertex_local, start_i, cell_vertex_start[i + 1] - start_i, x_i, phi_i,
+            start_j, cell_vertex_start[j + 1] - start_j, x_j, phi_j, beam_edge_normal[b], size,
+        )
+
+    @wp.func
+    def outline_size(
+        b: int,
+        beam_cells: wp.array2d(dtype=int),
+        cell_sample: wp.array(dtype=int),
+        sample_rate_dt: wp.array(dtype=scalar),
+        sample_step: wp.array(dtype=int),
+        sample_load_step: wp.array(dtype=int),
+        sample_last_break: wp.array(dtype=int),
+        hold_steps: int,
+        outline_shrinkage: scalar,
+    ):
+        """Scale of the contact outlines of beam b's cells at the predicted state: 1 -
+        ``outline_shrinkage`` * eps_s, with eps_s the shrinkage of the forces at that state (the
+        loading step ``sample_pass`` will set, found here the same way)."""
+        size = scalar(1.0)
+        if outline_shrinkage != scalar(0.0):
+            k = cell_sample[beam_cells[b, 0]]
+            load = next_load(hold_steps, sample_step[k], sample_load_step[k], sample_last_break[k])
+            size = scalar(1.0) - outline_shrinkage * sample_rate_dt[k] * scalar(load)
+        return size
+
+    @wp.func
+    def slot_lanes(t: int, threads: int):
+        """Thread t of ``threads`` covering the NSLOTS segments of a list: its first slot, the
+        stride between its slots, its lane in its group and the group's size (see
+        ``contact_forces``)."""
+        per_slot = wp.max(threads // NSLOTS, 1)
+        return t // per_slot, threads // per_slot, t % per_slot, per_slot
 
     @wp.func
     def beam_constants(width: scalar, l0: scalar):
@@ -289,9 +351,12 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         sample_next_load[k] = next_load(hold_steps, sample_step[k], sample_load_step[k], sample_last_break[k])
 
     @wp.kernel
-    def reset_count(count: wp.array(dtype=int)):
-        """Empty the candidate list: zero its NSLOTS counters (launched with one thread each)."""
-        count[wp.tid() * COUNTER_STRIDE] = 0
+    def reset_count(count: wp.array(dtype=int), touch_count: wp.array(dtype=int)):
+        """Empty the candidate list and the list of pairs that may touch: zero their NSLOTS
+        counters each (launched with one thread per slot)."""
+        t = wp.tid() * COUNTER_STRIDE
+        count[t] = 0
+        touch_count[t] = 0
 
     @wp.func
     def rotation_gap(r0: vec2, du: vec2, n: vec2, phi: scalar):
@@ -351,8 +416,8 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         contact is zero; the same test in the frame of j (gap at phi_j, bound |phi_j - phi_i| r_i)
         proves it as well. The broken beams that neither test clears are the candidates: beam b
         goes into slot b % NSLOTS of the candidate list (one integer counter per slot, so the
-        candidates of a step do not queue on one atomic), and ``contact_forces`` then runs in full
-        warps of candidates.
+        candidates of a step do not queue on one atomic), and ``contact_screen`` and
+        ``contact_forces`` then run in full warps of candidates.
         """
         b = wp.tid()
         i = beam_cells[b, 0]
@@ -435,24 +500,68 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         stride through each slot's entries, reading consecutive ones. Each result goes to its own
         beam's place in ``contact_result``, so the outcome does not depend on the order of the list.
         """
-        t = wp.tid()
         cap = contact_beams.shape[0] // NSLOTS
-        per_slot = wp.max(threads // NSLOTS, 1)
-        groups = threads // per_slot
-        lane = t % per_slot
-        for slot in range(t // per_slot, NSLOTS, groups):
+        first, groups, lane, per_slot = slot_lanes(wp.tid(), threads)
+        for slot in range(first, NSLOTS, groups):
             start = slot * cap
             for e in range(start + lane, start + wp.min(contact_count[slot * COUNTER_STRIDE], cap), per_slot):
                 b = contact_beams[e]
-                size = scalar(1.0)
-                if outline_shrinkage != scalar(0.0):
-                    k = cell_sample[beam_cells[b, 0]]
-                    load = next_load(hold_steps, sample_step[k], sample_load_step[k], sample_last_break[k])
-                    size = scalar(1.0) - outline_shrinkage * sample_rate_dt[k] * scalar(load)
+                size = outline_size(b, beam_cells, cell_sample, sample_rate_dt, sample_step, sample_load_step,
+                                    sample_last_break, hold_steps, outline_shrinkage)
                 contact_result[b] = beam_contact(
                     b, beam_cells, beam_rest_vector, beam_edge_normal, beam_edge_midpoint,
                     cell_vertex_start, vertex_local, pos_pred, contact_modulus, size,
                 )
+
+    @wp.kernel
+    def contact_screen(
+        contact_count: wp.array(dtype=int),
+        contact_beams: wp.array(dtype=int),
+        beam_cells: wp.array2d(dtype=int),
+        beam_rest_vector: wp.array(dtype=vec2),
+        beam_edge_normal: wp.array(dtype=vec2),
+        beam_edge_midpoint: wp.array(dtype=vec2),
+        cell_vertex_start: wp.array(dtype=int),
+        vertex_local: wp.array(dtype=vec2),
+        pos_pred: wp.array(dtype=vec3),
+        cell_sample: wp.array(dtype=int),
+        sample_rate_dt: wp.array(dtype=scalar),
+        sample_step: wp.array(dtype=int),
+        sample_load_step: wp.array(dtype=int),
+        sample_last_break: wp.array(dtype=int),
+        hold_steps: int,
+        outline_shrinkage: scalar,
+        threads: int,
+        contact_result: wp.array(dtype=vec4),
+        touch_count: wp.array(dtype=int),
+        touch_beams: wp.array(dtype=int),
+    ):
+        """The first test of ``contact_forces`` over the candidate list, on its own: a candidate
+        whose polygons the separating-axis test proves apart gets a zero contact, the others go
+        to the list of pairs that may touch (``touch_count`` / ``touch_beams``, the layout of the
+        candidate list: beam b in slot b % NSLOTS), which ``contact_forces`` then evaluates.
+
+        Few candidates touch (2-10 % of them in an R = 30 layer between d = 0.2 and 0.4), and a
+        warp that evaluates the contact of one of its candidates waits for its n_i * n_j edge
+        clipping whatever the others do: sorting them out first lets the clipping run in full
+        warps. The same thread layout as ``contact_forces``; each result or entry depends on its
+        beam alone, so the outcome does not depend on the order of either list.
+        """
+        cap = contact_beams.shape[0] // NSLOTS
+        first, groups, lane, per_slot = slot_lanes(wp.tid(), threads)
+        for slot in range(first, NSLOTS, groups):
+            start = slot * cap
+            for e in range(start + lane, start + wp.min(contact_count[slot * COUNTER_STRIDE], cap), per_slot):
+                b = contact_beams[e]
+                size = outline_size(b, beam_cells, cell_sample, sample_rate_dt, sample_step, sample_load_step,
+                                    sample_last_break, hold_steps, outline_shrinkage)
+                if beam_apart(b, beam_cells, beam_rest_vector, beam_edge_normal, beam_edge_midpoint,
+                              cell_vertex_start, vertex_local, pos_pred, size):
+                    contact_result[b] = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
+                else:
+                    entry = wp.atomic_add(touch_count, slot * COUNTER_STRIDE, 1)  # integer, as in beam_pass
+                    if entry < cap:  # always true: the slot's candidates are fewer than cap
+                        touch_beams[start + entry] = b
 
     @_kernel_with_cap(step_cells_max_registers)
     def step_cells(
@@ -705,6 +814,7 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         reset_count=reset_count,
         beam_pass=beam_pass,
         sample_pass=sample_pass,
+        contact_screen=contact_screen,
         contact_forces=contact_forces,
         step_cells=step_cells,
         advance_samples=advance_samples,

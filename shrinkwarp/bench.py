@@ -31,7 +31,7 @@ def byte_model(model) -> dict:
     cell's neighbours sit a few rows away in memory and are loaded by their own threads of the
     same pass, so they are counted once, as those threads' reads (``gathers_per_access`` gives
     the extra bytes if every gather went to memory). ``reset_count`` zeroes the NSLOTS counters of
-    the contact candidate list. Contact evaluation of broken beams (polygon vertices, the candidate
+    the contact candidate list and of the list ``contact_screen`` leaves. Contact evaluation of broken beams (polygon vertices, the candidate
     list's counters and entries, results) is not in the model, and a broken end reads its contact
     result instead of its geometry, so once beams have broken the model is only a rough guide.
     Per-sample kernels and the launch latency of the six kernels of a step (a few microseconds
@@ -47,6 +47,7 @@ def byte_model(model) -> dict:
     kernels = {
         "reset_count": NSLOTS * i4,
         "beam_pass": nb * (2 * i4 + i4 + 2 * s) + n * (i4 + vec3),
+        "contact_screen": 0,
         "contact_forces": 0,
         "sample_pass": 0,
         "step_cells": n * (2 * i4 + 2 * s + vec3 + 5 * vec3 + 6 * vec3 + vec3) + ends * (i4 + vec3),
@@ -136,14 +137,17 @@ def _set_rate(solver, rate):
 
 def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, precision="float32",
                   damage=0.2, rate=1e-5, drive_rate=1e-3, chunk=500, seed=0, progress=True,
-                  max_registers=None, contact_max_registers=None) -> dict:
+                  max_registers=None, contact_max_registers=None, compare_screen=False) -> dict:
     """Time the real solver at rest and after driving to ``damage``; returns a JSON-able dict.
 
     Both timed phases run at the shrinking rate ``rate``; between them the ensemble is driven to
     ``damage`` at the faster ``drive_rate`` (the kernels do the same work at any rate).
     ``max_registers`` and ``contact_max_registers`` cap the registers per thread of ``step_cells``
     and ``contact_forces`` on CUDA (tuning experiments; checked on any device, applied on CUDA only,
-    which the JSON's ``register_caps_applied`` says).
+    which the JSON's ``register_caps_applied`` says). With ``compare_screen`` the cracked phase is
+    timed once more, from the state where the first timing left it, by a second solver without
+    ``contact_screen`` (``contact_forces`` takes every candidate; the same results):
+    ``cracked_without_screen``.
     """
     import warp as wp
 
@@ -187,15 +191,23 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     _set_rate(solver, rate)
     elapsed = _time_steps(solver, steps, chunk)
     phases["cracked"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(solver))}
+    kernel_ms = _kernel_times(solver, min(steps, 200))
+    candidates = int(solver.contact_count.numpy().sum())  # of the last step: broken beams not cleared
+    touching = int(solver.touch_count.numpy().sum())  # ... and of those, the ones the screen kept
+    broken = int(solver.counters()["broken"].sum())
+    if compare_screen:
+        plain = Solver(model, solver.state, step_cells_max_registers=caps[0], contact_forces_max_registers=caps[1],
+                       screen_contacts=False)
+        plain.simulate(chunk)  # compile, capture
+        elapsed = _time_steps(plain, steps, chunk)
+        phases["cracked_without_screen"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(plain))}
+        kernel_ms_plain = _kernel_times(plain, min(steps, 200))
     for phase in phases.values():
         per_step = phase["seconds"] / phase["steps"]
         phase["cell_steps_per_second"] = model.num_cells / per_step
         phase["beam_steps_per_second"] = model.num_beams / per_step
         phase["effective_bandwidth"] = bytes_model["total"] / per_step
         phase["bandwidth_ratio"] = phase["effective_bandwidth"] / copy_bw
-    kernel_ms = _kernel_times(solver, min(steps, 200))
-    candidates = int(solver.contact_count.numpy().sum())  # of the last step: broken beams not cleared
-    broken = int(solver.counters()["broken"].sum())
     return {
         "device": str(dev),
         "device_name": dev.name,
@@ -221,6 +233,8 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "kernel_ms_per_step_cracked": kernel_ms,
         "broken_beams_cracked": broken,
         "contact_candidates_cracked": candidates,
+        "contact_screened_cracked": touching,
+        **({"kernel_ms_per_step_cracked_without_screen": kernel_ms_plain} if compare_screen else {}),
     }
 
 
@@ -244,6 +258,8 @@ def main(argv=None) -> int:
                         help="cap the registers per thread of step_cells on CUDA (tuning experiment)")
     parser.add_argument("--contact-max-registers", type=int, default=None,
                         help="cap the registers per thread of contact_forces on CUDA (tuning experiment)")
+    parser.add_argument("--compare-screen", action="store_true",
+                        help="time the cracked phase once more without contact_screen (tuning experiment)")
     parser.add_argument("-o", "--output", default=None, help="JSON file (default: print)")
     args = parser.parse_args(argv)
     from .kernels.step import check_register_cap
@@ -255,7 +271,7 @@ def main(argv=None) -> int:
             parser.error(str(exc))
     result = run_benchmark(radius=args.radius, samples=args.samples, device=args.device, steps=args.steps,
                            precision=args.precision, damage=args.damage, max_registers=args.max_registers,
-                           contact_max_registers=args.contact_max_registers)
+                           contact_max_registers=args.contact_max_registers, compare_screen=args.compare_screen)
     text = json.dumps(result, indent=1)
     if args.output:
         with open(args.output, "w") as fh:

@@ -1,7 +1,7 @@
 """Solver: launches the step kernels over a Model and its State.
 
-One step is reset_count -> beam_pass -> contact_forces -> sample_pass -> step_cells ->
-advance_samples
+One step is reset_count -> beam_pass -> contact_screen -> contact_forces -> sample_pass ->
+step_cells -> advance_samples
 (see ``shrinkwarp.kernels.step``). Each ``simulate`` call first derives the solver's scratch
 (predicted positions of every cell, per-end intact flags, next loading step) from the State, then
 alternates between two buffers of predicted positions. Launch commands are recorded once; on CUDA a chunk
@@ -43,10 +43,14 @@ class Solver:
             (``shrinkwarp bench --max-registers``); None: the compiler's choice.
         contact_forces_max_registers: The same for the contact kernel
             (``shrinkwarp bench --contact-max-registers``).
+        screen_contacts: Sort out the contact candidates that the separating-axis test proves
+            apart (``contact_screen``) before ``contact_forces`` clips the rest; False lets
+            ``contact_forces`` take every candidate (the same results; for benchmarks and tests,
+            ``shrinkwarp bench --no-contact-screen``).
     """
 
     def __init__(self, model, state: State | None = None, *, step_cells_max_registers: int | None = None,
-                 contact_forces_max_registers: int | None = None):
+                 contact_forces_max_registers: int | None = None, screen_contacts: bool = True):
         self.model = model
         self.state = state if state is not None else State(model)
         self.kernels = step_kernels(model.scalar, step_cells_max_registers, contact_forces_max_registers)
@@ -68,6 +72,10 @@ class Solver:
         # contact_count[s * COUNTER_STRIDE], on a cache line of its own
         self.contact_count = wp.zeros(NSLOTS * COUNTER_STRIDE, dtype=wp.int32, device=device)
         self.contact_beams = wp.zeros(NSLOTS * contact_list_capacity(m.num_beams), dtype=wp.int32, device=device)
+        # the candidates that contact_screen does not clear, in the same layout
+        self.screen_contacts = bool(screen_contacts)
+        self.touch_count = wp.zeros_like(self.contact_count)
+        self.touch_beams = wp.zeros_like(self.contact_beams)
         # contact_forces covers the list with a fixed number of threads: on a GPU enough to fill
         # it, a multiple of NSLOTS (an equal group per segment); one on the CPU (where every
         # launched thread costs a call), which takes the segments in turn
@@ -133,18 +141,35 @@ class Solver:
             threads, result,
         ]
 
+    def contact_screen_inputs(self, pred, threads: int) -> list:
+        """Arguments of ``contact_screen``: this solver's candidate list at the predicted positions
+        ``pred``, by ``threads`` threads, into ``contact_result`` (zeros) and the touch list."""
+        m, s, c = self.model, self.state, self._scalars
+        return [
+            self.contact_count, self.contact_beams, m.beam_cells, m.beam_rest_vector, m.beam_edge_normal,
+            m.beam_edge_midpoint, m.cell_vertex_start, m.vertex_local, pred, m.cell_sample, m.sample_rate_dt,
+            s.sample_step, s.sample_load_step, s.sample_last_break, c["hold_steps"], c["outline_shrinkage"],
+            threads, self.contact_result, self.touch_count, self.touch_beams,
+        ]
+
     def _record_step(self, parity: int) -> dict:
         m, s, k, c = self.model, self.state, self.kernels, self._scalars
         pred_in, pred_out = self.pos_pred[parity], self.pos_pred[1 - parity]
+        threads = self._contact_threads if m.num_beams else 0
+        # contact_forces takes the screened list, or every candidate without the screen
+        listed = (self.touch_count, self.touch_beams) if self.screen_contacts else (self.contact_count, self.contact_beams)
         return {
-            "reset_count": self._launch(k.reset_count, NSLOTS, [self.contact_count]),
+            "reset_count": self._launch(k.reset_count, NSLOTS, [self.contact_count, self.touch_count]),
             "beam_pass": self._launch(
                 k.beam_pass, m.num_beams, self._beam_pass_inputs(s.sample_active, c["breaking"], pred_in)
             ),
+            "contact_screen": self._launch(
+                k.contact_screen, threads if self.screen_contacts else 0,
+                self.contact_screen_inputs(pred_in, self._contact_threads),
+            ),
             "contact_forces": self._launch(
-                k.contact_forces, self._contact_threads if m.num_beams else 0,
-                self.contact_forces_inputs(self.contact_count, self.contact_beams, pred_in, self._contact_threads,
-                                           self.contact_result),
+                k.contact_forces, threads,
+                self.contact_forces_inputs(*listed, pred_in, self._contact_threads, self.contact_result),
             ),
             "sample_pass": self._launch(k.sample_pass, m.num_samples, [
                 m.sample_cell_offset, m.sample_max_broken, m.sample_max_load_step, s.sample_active, s.sample_step,
@@ -290,11 +315,12 @@ class Solver:
         self.prime(predict=False)
         self.contact_result.zero_()
         self.contact_count.zero_()
+        self.touch_count.zero_()
         if m.num_beams == 0:
             return
         wp.launch(self.kernels.beam_pass, dim=m.num_beams, device=m.device,
                   inputs=self._beam_pass_inputs(self._all_active, breaking, self.pos_pred[0]))
-        self._commands[0]["contact_forces"].launch()
+        self._run([self._commands[0]["contact_screen"], self._commands[0]["contact_forces"]])
 
     def check_breaking(self):
         """Apply the breaking rule of a step to the current state alone (at its own strain, load

@@ -10,7 +10,7 @@ from shrinkwarp.solver import Solver
 
 
 def make_solver(radius=4.0, *, samples=1, seeds=None, device="cpu", step_cells_max_registers=None,
-                contact_forces_max_registers=None, **params):
+                contact_forces_max_registers=None, screen_contacts=True, **params):
     """A Solver over ``samples`` small lattices (seeds 0, 1, ... unless given)."""
     params.setdefault("snapshot_damages", ())
     params.setdefault("delta", 0.5)  # the geometry the hand-made test configurations were chosen on
@@ -18,7 +18,7 @@ def make_solver(radius=4.0, *, samples=1, seeds=None, device="cpu", step_cells_m
     seeds = list(range(samples)) if seeds is None else seeds
     lattices = [build_lattice(radius, delta=p.delta, seed=s) for s in seeds]
     return Solver(build_model(lattices, p), step_cells_max_registers=step_cells_max_registers,
-                  contact_forces_max_registers=contact_forces_max_registers)
+                  contact_forces_max_registers=contact_forces_max_registers, screen_contacts=screen_contacts)
 
 
 def beam_vectors(solver):

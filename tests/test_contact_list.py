@@ -161,3 +161,104 @@ def test_small_lattices(device, radius):
     solver.step()
     np.testing.assert_array_equal(solver.contact_result.numpy(), _full_list(solver, 1))
     assert solver.contact_count.numpy().sum() == (~_opening_tests(solver)[1]).sum()  # padding stays 0
+
+
+def _screen(solver, threads, reverse=False):
+    """``contact_screen`` over a list of every broken beam at ``pos_pred[0]``: (the beams it keeps,
+    the beams it gave a zero contact)."""
+    m = solver.model
+    broken = np.flatnonzero(solver.state.beam_break_step.numpy() >= 0)
+    cap = contact_list_capacity(m.num_beams)
+    beams = np.zeros(NSLOTS * cap, dtype=np.int32)
+    count = np.zeros(NSLOTS * COUNTER_STRIDE, dtype=np.int32)
+    for slot in range(NSLOTS):
+        own = broken[broken % NSLOTS == slot]
+        beams[slot * cap : slot * cap + len(own)] = own[::-1] if reverse else own
+        count[slot * COUNTER_STRIDE] = len(own)
+    solver.contact_count.assign(count)
+    solver.contact_beams.assign(beams)
+    solver.touch_count.zero_()
+    solver.contact_result.fill_(1.0)  # every entry the screen clears is set to zero
+    wp.launch(solver.kernels.contact_screen, dim=threads, inputs=solver.contact_screen_inputs(solver.pos_pred[0], threads),
+              device=m.device)
+    touch = solver.touch_count.numpy()
+    assert not np.delete(touch, np.arange(NSLOTS) * COUNTER_STRIDE).any()  # padding untouched
+    listed = solver.touch_beams.numpy()
+    kept = []
+    for slot in range(NSLOTS):
+        own = listed[slot * cap : slot * cap + touch[slot * COUNTER_STRIDE]]
+        assert np.all(own % NSLOTS == slot)
+        kept.append(own)
+    kept = np.sort(np.concatenate(kept))
+    zero = np.flatnonzero(np.all(solver.contact_result.numpy() == 0, axis=1))
+    return kept, zero
+
+
+def _apart_reference(solver):
+    """NumPy (float64) separating-axis test of every beam at ``pos_pred[0]`` with rest outlines:
+    the projections of both polygons on the former edge normal turned with cell i, and the margin
+    hi_i - lo_j (apart: margin <= 0)."""
+    m = solver.model
+    cells = m.beam_cells.numpy()
+    start = m.cell_vertex_start.numpy()
+    local = m.vertex_local.numpy().astype(np.float64)
+    n = m.beam_edge_normal.numpy().astype(np.float64)
+    r0 = m.beam_rest_vector.numpy().astype(np.float64)
+    pos = solver.pos_pred[0].numpy().astype(np.float64)
+    margin = np.empty(len(cells))
+
+    def turned(phi, v):
+        c, s = np.cos(phi), np.sin(phi)
+        return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+    for b, (i, j) in enumerate(cells):
+        axis = turned(pos[i, 2], n[b])
+        x_i, x_j = pos[i, :2], r0[b] + pos[j, :2]  # any common frame: cell i's rest centroid at 0
+        poly_i = x_i + turned(pos[i, 2], local[start[i] : start[i + 1]])
+        poly_j = x_j + turned(pos[j, 2], local[start[j] : start[j + 1]])
+        margin[b] = (poly_i @ axis).max() - (poly_j @ axis).min()
+    return margin
+
+
+@pytest.mark.parametrize("state", list(STATES))
+def test_screen_keeps_the_pairs_not_proven_apart(device, state):
+    """``contact_screen`` zeroes exactly the broken beams that the separating-axis test proves
+    apart (float64 against NumPy, ties aside) and lists the others; no touching pair is dropped."""
+    solver, _ = _step_contacts(device, "float64", state)
+    margin = _apart_reference(solver)
+    kept, zero = _screen(solver, solver._contact_threads)
+    assert len(kept) + len(zero) == solver.model.num_beams and not np.intersect1d(kept, zero).size
+    clear = np.abs(margin) > 1e-9
+    np.testing.assert_array_equal(np.isin(np.arange(len(margin)), kept)[clear], (margin > 0)[clear])
+    assert (margin <= 0).sum() > 0.2 * len(margin) and (margin > 0).sum() > 50  # both outcomes are common
+    touching = np.flatnonzero(np.any(_full_list(solver, solver._contact_threads) != 0, axis=1))
+    assert np.isin(touching, kept).all()
+
+
+@pytest.mark.parametrize("threads", [1, 7, NSLOTS, 100, 3 * NSLOTS, 1000])
+def test_contact_screen_covers_every_segment_with_any_thread_count(threads):
+    solver, _ = _step_contacts("cpu", "float64", "random")
+    kept, zero = _screen(solver, 1)
+    assert len(kept) > 50 and len(zero) > 50
+    kept_t, zero_t = _screen(solver, threads, reverse=True)
+    np.testing.assert_array_equal(kept_t, kept)
+    np.testing.assert_array_equal(zero_t, zero)
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_screened_run_equals_unscreened(device, precision):
+    """A cracked layer stepped with and without ``contact_screen`` ends in the same bits."""
+    solver = make_solver(8.0, samples=2, device=device, precision=precision, rate=2e-3, d_max=0.9, eps_max=0.5)
+    while solver.counters()["broken"].sum() < 0.3 * solver.model.num_beams:
+        solver.simulate(100)
+    start = {k: v.copy() for k, v in solver.state_arrays().items()}  # (CPU arrays: views otherwise)
+    plain = make_solver(8.0, samples=2, device=device, precision=precision, rate=2e-3, d_max=0.9, eps_max=0.5,
+                        screen_contacts=False)
+    plain.load_state(start)
+    solver.simulate(300)
+    plain.simulate(300)
+    assert solver.touch_count.numpy().sum() < solver.contact_count.numpy().sum()  # the screen cleared some
+    assert plain.touch_count.numpy().sum() == 0  # (and the plain solver has no screen)
+    a, b = solver.state_arrays(), plain.state_arrays()
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert not np.array_equal(a["gear_u"], start["gear_u"])
