@@ -101,15 +101,16 @@ def _kernel_times(solver, steps) -> dict:
     """Mean milliseconds per step of each kernel, from eager launches (CUDA event timing on a GPU)."""
     import warp as wp
 
-    names = list(solver._commands[0])
+    names = [name for name, command in solver._commands[0].items() if command is not None]  # (none: not launched)
     if not solver.model.device.is_cuda:  # CPU launches are synchronous: time each in step order
         out = dict.fromkeys(names, 0.0)
         solver.prime()
         for n in range(steps):
             for name, command in solver._commands[n % 2].items():
+                if command is None:
+                    continue
                 start = time.perf_counter()
-                if command is not None:
-                    command.launch()
+                command.launch()
                 out[name] += (time.perf_counter() - start) / steps * 1e3
         return out
     wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)

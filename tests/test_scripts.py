@@ -31,6 +31,31 @@ def test_bench_script(capsys, monkeypatch, tmp_path):
     assert result["contact_outlines"] == "shrunk"  # the package default, recorded
 
 
+def test_bench_compares_the_contact_screen(capsys, monkeypatch, tmp_path):
+    out = tmp_path / "b.json"
+    _run(SCRIPTS / "bench.py", ["--radius", "4", "--samples", "2", "--device", "cpu", "--steps", "20",
+                                "--compare-screen", "-o", str(out)], capsys, monkeypatch)
+    result = json.loads(out.read_text())
+    plain = result["phases"]["cracked_without_screen"]
+    assert plain["steps"] == 20 and plain["cell_steps_per_second"] > 0
+    assert plain["damage"] >= result["phases"]["cracked"]["damage"]  # timed after it, from its state
+    assert "contact_screen" in result["kernel_ms_per_step_cracked"]
+    assert "contact_screen" not in result["kernel_ms_per_step_cracked_without_screen"]
+    assert 0 <= result["contact_screened_cracked"] <= result["contact_candidates_cracked"]
+
+
+def test_contact_census(capsys, monkeypatch, tmp_path):
+    out = tmp_path / "c.json"
+    # rest outlines: at this size the shrunk ones may leave no pair overlapping
+    text = _run(SCRIPTS / "contact_census.py", ["--radius", "8", "--damages", "0.2,0.3", "--relax", "50",
+                                                "--outlines", "rest", "-o", str(out)], capsys, monkeypatch)
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["damage"] >= d for r, d in zip(rows, (0.2, 0.3))] == [True, True]
+    for r in rows:  # the screen keeps every overlapping pair
+        assert 0 < r["overlapping"] <= r["screened"] < r["candidates"] <= r["broken"] < r["beams"]
+    assert text.count("candidates") == 2
+
+
 def test_bench_refuses_bad_register_caps(capsys):
     import pytest
 
