@@ -8,9 +8,11 @@ needed and the cost is n_i * n_j edge tests. The points where an edge of cell i 
 cell j are the crossings of the two outlines; when there are exactly two, the contact normal is
 perpendicular to the chord through them.
 
-Most broken beams whose cells may touch do not: ``apart`` is the cheap separating-axis test that
-``contact_force`` starts with, on its own, so that a kernel can sort out the few pairs that need
-the edge clipping before any thread does it (a warp runs as long as its slowest thread).
+With the outlines of the shrunk material most broken beams whose cells may touch do not (1-10 % of
+the candidates overlap in R = 30 layers at d = 0.2-0.4; with rest outlines 50-72 %): ``apart`` is
+the cheap separating-axis test that ``contact_force`` starts with, on its own, so that a kernel can
+sort out the pairs that need the edge clipping before any thread does it (a warp runs as long as
+its slowest thread).
 """
 
 import warp as wp
@@ -143,13 +145,15 @@ def make_contact_funcs(scalar):
         x_j: vec2,
         rot_j: mat22,
         edge_normal: vec2,
+        margin: scalar,
     ):
         """Separating-axis test along the normal of the former shared edge, turned with cell i:
-        former neighbours that a crack has pulled apart are separated along it."""
+        former neighbours that a crack has pulled apart are separated along it (by more than
+        ``margin``)."""
         axis = turn_i * edge_normal
         lo_i, hi_i = extent(vertex_local, start_i, count_i, x_i, rot_i, axis)
         lo_j, hi_j = extent(vertex_local, start_j, count_j, x_j, rot_j, axis)
-        return hi_i <= lo_j
+        return hi_i <= lo_j - margin
 
     @wp.func
     def apart(
@@ -165,11 +169,14 @@ def make_contact_funcs(scalar):
         edge_normal: vec2,
         size: scalar,
     ):
-        """True if ``contact_force`` with these arguments returns zero by its first test (the
-        same arithmetic), before any edge clipping."""
+        """True if ``contact_force`` with these arguments returns zero by its first test, with a
+        margin: the same arithmetic, but a pair separated by less than ``on_line`` lattice
+        spacings counts as not apart. Compiled in another kernel, the same expressions may round
+        differently (fused multiply-adds); the margin leaves every such pair to ``contact_force``
+        itself, so that a screened step equals an unscreened one bit for bit."""
         turn_i = rotation(phi_i)
         return separated(vertex_local, start_i, count_i, x_i, turn_i, size * turn_i,
-                         start_j, count_j, x_j, size * rotation(phi_j), edge_normal)
+                         start_j, count_j, x_j, size * rotation(phi_j), edge_normal, scalar(on_line))
 
     @wp.func
     def contact_force(
@@ -203,7 +210,8 @@ def make_contact_funcs(scalar):
         zero2 = vec2(scalar(0.0), scalar(0.0))
         # Cheap rejection first (``apart``): most broken beams end here, without the n_i * n_j
         # edge clipping.
-        if separated(vertex_local, start_i, count_i, x_i, turn_i, rot_i, start_j, count_j, x_j, rot_j, edge_normal):
+        if separated(vertex_local, start_i, count_i, x_i, turn_i, rot_i, start_j, count_j, x_j, rot_j, edge_normal,
+                     scalar(0.0)):
             return zero2, scalar(0.0), scalar(0.0)
         a2_i, m6_i, crossings, c0, c1 = outline_in_other(
             vertex_local, start_i, count_i, x_i, rot_i, start_j, count_j, x_j, rot_j

@@ -186,7 +186,8 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         pos: wp.array(dtype=vec3),
         size: scalar,
     ):
-        """True if ``beam_contact`` of beam b is zero by its first, separating-axis test."""
+        """True if ``beam_contact`` of beam b is zero by its first, separating-axis test (with the
+        margin of ``apart``)."""
         i, j, x_i, phi_i, x_j, phi_j = beam_frame(b, beam_cells, beam_rest_vector, beam_edge_midpoint, pos)
         start_i = cell_vertex_start[i]
         start_j = cell_vertex_start[j]
@@ -541,11 +542,13 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         to the list of pairs that may touch (``touch_count`` / ``touch_beams``, the layout of the
         candidate list: beam b in slot b % NSLOTS), which ``contact_forces`` then evaluates.
 
-        Few candidates touch (2-10 % of them in an R = 30 layer between d = 0.2 and 0.4), and a
-        warp that evaluates the contact of one of its candidates waits for its n_i * n_j edge
-        clipping whatever the others do: sorting them out first lets the clipping run in full
-        warps. The same thread layout as ``contact_forces``; each result or entry depends on its
-        beam alone, so the outcome does not depend on the order of either list.
+        With the default shrunk outlines few candidates touch (1-10 % of them in an R = 30 layer
+        between d = 0.2 and 0.4; 50-72 % with rest outlines), and a warp that evaluates the contact
+        of one of its candidates waits for its n_i * n_j edge clipping whatever the others do:
+        sorting them out first lets the clipping run in warps of kept pairs, full where a slot
+        keeps 32 or more (a large ensemble; a single layer keeps a few per slot). The same thread
+        layout as ``contact_forces``; each result or entry depends on its beam alone, so the
+        outcome does not depend on the order of either list.
         """
         cap = contact_beams.shape[0] // NSLOTS
         first, groups, lane, per_slot = slot_lanes(wp.tid(), threads)

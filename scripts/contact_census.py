@@ -21,6 +21,7 @@ import numpy as np
 
 
 def census(*, radius, samples, adhesion, outlines, device, drive_rate, relax, damages, seed=0) -> list[dict]:
+    import warp as wp
     from shrinkwarp.kernels.step import COUNTER_STRIDE, NSLOTS
 
     from shrinkwarp.bench import _damage, _set_rate
@@ -45,20 +46,31 @@ def census(*, radius, samples, adhesion, outlines, device, drive_rate, relax, da
                 raise SystemExit(f"every realisation stopped before damage {target}")
         _set_rate(solver, params.rate)
         solver.simulate(relax)
-        # the last step's lists: candidates of beam_pass, pairs kept by contact_screen, and the
-        # contacts that came out nonzero (contact_result of the listed beams)
+        # the lists of a step at the current state (the diagnostic pass: beam_pass without
+        # breaking, contact_screen, contact_forces), then, independently of the screen, the
+        # contacts of every candidate: which of them overlap
+        solver._beam_pass(0)
         count = solver.contact_count.numpy()[::COUNTER_STRIDE]
         cap = solver.contact_beams.shape[0] // NSLOTS
         listed = solver.contact_beams.numpy()
         beams = np.concatenate([listed[s * cap : s * cap + n] for s, n in enumerate(count)])
-        overlap = int(np.any(solver.contact_result.numpy()[beams] != 0, axis=1).sum())
+        kept_count = solver.touch_count.numpy()[::COUNTER_STRIDE]
+        kept_list = solver.touch_beams.numpy()
+        kept = np.concatenate([kept_list[s * cap : s * cap + n] for s, n in enumerate(kept_count)])
+        every = wp.zeros_like(solver.contact_result)
+        threads = solver._contact_threads
+        wp.launch(solver.kernels.contact_forces, dim=threads, device=m.device, inputs=solver.contact_forces_inputs(
+            solver.contact_count, solver.contact_beams, solver.pos_pred[0], threads, every))
+        overlapping = np.flatnonzero(np.any(every.numpy() != 0, axis=1))
+        if not np.isin(overlapping, kept).all():
+            raise SystemExit("contact_screen dropped an overlapping pair")  # (a bug: the tests check it too)
         rows.append({
             "damage": _damage(solver),
             "beams": m.num_beams,
             "broken": int((solver.state.beam_break_step.numpy() >= 0).sum()),
             "candidates": len(beams),
-            "screened": int(solver.touch_count.numpy().sum()),
-            "overlapping": overlap,
+            "kept": len(kept),
+            "overlapping": len(overlapping),
         })
     return rows
 
@@ -86,7 +98,7 @@ def main(argv=None) -> int:
                   device=args.device, drive_rate=args.drive_rate, relax=args.relax, damages=damages, seed=args.seed)
     for r in rows:
         print(f"d {r['damage']:.3f}: {r['broken']} of {r['beams']} beams broken, {r['candidates']} candidates, "
-              f"{r['screened']} kept by the screen, {r['overlapping']} overlapping")
+              f"{r['kept']} kept by the screen, {r['overlapping']} overlapping")
     if args.output:
         with open(args.output, "w") as fh:
             json.dump({"arguments": vars(args), "rows": rows}, fh, indent=1)

@@ -34,7 +34,7 @@ def byte_model(model) -> dict:
     the contact candidate list and of the list ``contact_screen`` leaves. Contact evaluation of broken beams (polygon vertices, the candidate
     list's counters and entries, results) is not in the model, and a broken end reads its contact
     result instead of its geometry, so once beams have broken the model is only a rough guide.
-    Per-sample kernels and the launch latency of the six kernels of a step (a few microseconds
+    Per-sample kernels and the launch latency of the seven kernels of a step (a few microseconds
     each, which matters at small sizes) move no modelled bytes.
     """
     from .kernels.step import NSLOTS
@@ -45,7 +45,7 @@ def byte_model(model) -> dict:
     ends = 2 * nb
     vec3 = 3 * s  # (u_x, u_y, phi)
     kernels = {
-        "reset_count": NSLOTS * i4,
+        "reset_count": 2 * NSLOTS * i4,
         "beam_pass": nb * (2 * i4 + i4 + 2 * s) + n * (i4 + vec3),
         "contact_screen": 0,
         "contact_forces": 0,
@@ -146,9 +146,9 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
     ``max_registers`` and ``contact_max_registers`` cap the registers per thread of ``step_cells``
     and ``contact_forces`` on CUDA (tuning experiments; checked on any device, applied on CUDA only,
     which the JSON's ``register_caps_applied`` says). With ``compare_screen`` the cracked phase is
-    timed once more, from the state where the first timing left it, by a second solver without
-    ``contact_screen`` (``contact_forces`` takes every candidate; the same results):
-    ``cracked_without_screen``.
+    timed once more by a second solver without ``contact_screen`` (``contact_forces`` takes every
+    candidate), from the same state: ``cracked_without_screen``, and ``screen_states_equal``
+    whether the two phases ended in the same bits (they should).
     """
     import warp as wp
 
@@ -190,19 +190,29 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         if not solver.counters()["active"].any():
             break
     _set_rate(solver, rate)
+    start, start_damage = _host_state(solver), float(_damage(solver))  # the cracked state
     elapsed = _time_steps(solver, steps, chunk)
-    phases["cracked"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(solver))}
-    kernel_ms = _kernel_times(solver, min(steps, 200))
+    phases["cracked"] = {"steps": steps, "seconds": elapsed, "start_damage": start_damage,
+                         "damage": float(_damage(solver))}
+    end = _host_state(solver) if compare_screen else None
     candidates = int(solver.contact_count.numpy().sum())  # of the last step: broken beams not cleared
-    touching = int(solver.touch_count.numpy().sum())  # ... and of those, the ones the screen kept
+    kept = int(solver.touch_count.numpy().sum())  # ... and of those, the ones the screen kept
     broken = int(solver.counters()["broken"].sum())
+    kernel_ms = _kernel_times(solver, min(steps, 200))
+    extra = {}
     if compare_screen:
         plain = Solver(model, solver.state, step_cells_max_registers=caps[0], contact_forces_max_registers=caps[1],
                        screen_contacts=False)
-        plain.simulate(chunk)  # compile, capture
+        plain.simulate(chunk)  # compile, capture (this moves the shared state on: reset next)
+        plain.load_state(start)
         elapsed = _time_steps(plain, steps, chunk)
-        phases["cracked_without_screen"] = {"steps": steps, "seconds": elapsed, "damage": float(_damage(plain))}
-        kernel_ms_plain = _kernel_times(plain, min(steps, 200))
+        phases["cracked_without_screen"] = {"steps": steps, "seconds": elapsed, "start_damage": start_damage,
+                                            "damage": float(_damage(plain))}
+        extra = {
+            "screen_states_equal": all(np.array_equal(end[k], v) for k, v in _host_state(plain).items()),
+            "contact_candidates_cracked_without_screen": int(plain.contact_count.numpy().sum()),
+            "kernel_ms_per_step_cracked_without_screen": _kernel_times(plain, min(steps, 200)),
+        }
     for phase in phases.values():
         per_step = phase["seconds"] / phase["steps"]
         phase["cell_steps_per_second"] = model.num_cells / per_step
@@ -234,9 +244,15 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "kernel_ms_per_step_cracked": kernel_ms,
         "broken_beams_cracked": broken,
         "contact_candidates_cracked": candidates,
-        "contact_screened_cracked": touching,
-        **({"kernel_ms_per_step_cracked_without_screen": kernel_ms_plain} if compare_screen else {}),
+        "contact_kept_cracked": kept,
+        "compare_screen": bool(compare_screen),
+        **extra,
     }
+
+
+def _host_state(solver) -> dict:
+    """Host copies of the State's arrays (on the CPU ``numpy()`` gives views)."""
+    return {name: np.array(a, copy=True) for name, a in solver.state_arrays().items()}
 
 
 def _damage(solver):

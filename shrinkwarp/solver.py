@@ -46,7 +46,7 @@ class Solver:
         screen_contacts: Sort out the contact candidates that the separating-axis test proves
             apart (``contact_screen``) before ``contact_forces`` clips the rest; False lets
             ``contact_forces`` take every candidate (the same results; for benchmarks and tests,
-            ``shrinkwarp bench --no-contact-screen``).
+            ``shrinkwarp bench --compare-screen``). Fixed when the solver is built.
     """
 
     def __init__(self, model, state: State | None = None, *, step_cells_max_registers: int | None = None,
@@ -72,10 +72,11 @@ class Solver:
         # contact_count[s * COUNTER_STRIDE], on a cache line of its own
         self.contact_count = wp.zeros(NSLOTS * COUNTER_STRIDE, dtype=wp.int32, device=device)
         self.contact_beams = wp.zeros(NSLOTS * contact_list_capacity(m.num_beams), dtype=wp.int32, device=device)
-        # the candidates that contact_screen does not clear, in the same layout
-        self.screen_contacts = bool(screen_contacts)
+        # the candidates that contact_screen does not clear, in the same layout (a stub without it)
+        self._screen_contacts = bool(screen_contacts)
         self.touch_count = wp.zeros_like(self.contact_count)
-        self.touch_beams = wp.zeros_like(self.contact_beams)
+        self.touch_beams = wp.zeros_like(self.contact_beams) if self._screen_contacts else wp.zeros(
+            NSLOTS, dtype=wp.int32, device=device)
         # contact_forces covers the list with a fixed number of threads: on a GPU enough to fill
         # it, a multiple of NSLOTS (an equal group per segment); one on the CPU (where every
         # launched thread costs a call), which takes the segments in turn
@@ -98,6 +99,11 @@ class Solver:
         self._prime_as_is = self._record_prime(predict=0)
         self._commands = [self._record_step(parity) for parity in (0, 1)]
         self._graphs = {}  # steps -> captured CUDA graph
+
+    @property
+    def screen_contacts(self) -> bool:
+        """Whether ``contact_screen`` runs (chosen at construction; the recorded steps keep it)."""
+        return self._screen_contacts
 
     def _launch(self, kernel, dim, inputs):
         m = self.model

@@ -255,10 +255,13 @@ def test_screened_run_equals_unscreened(device, precision):
     plain = make_solver(8.0, samples=2, device=device, precision=precision, rate=2e-3, d_max=0.9, eps_max=0.5,
                         screen_contacts=False)
     plain.load_state(start)
-    solver.simulate(300)
-    plain.simulate(300)
-    assert solver.touch_count.numpy().sum() < solver.contact_count.numpy().sum()  # the screen cleared some
-    assert plain.touch_count.numpy().sum() == 0  # (and the plain solver has no screen)
+    touching = cleared = 0
+    for _ in range(30):  # in chunks, to see that contacts act and the screen clears candidates
+        solver.simulate(10)
+        plain.simulate(10)
+        touching = max(touching, int(np.any(solver.contact_result.numpy() != 0, axis=1).sum()))
+        cleared = max(cleared, int(solver.contact_count.numpy().sum() - solver.touch_count.numpy().sum()))
+    assert touching >= 5 and cleared > 50  # (18 and 211 on the CPU)
     a, b = solver.state_arrays(), plain.state_arrays()
     assert all(np.array_equal(a[k], b[k]) for k in a)
     assert not np.array_equal(a["gear_u"], start["gear_u"])

@@ -36,12 +36,14 @@ def test_bench_compares_the_contact_screen(capsys, monkeypatch, tmp_path):
     _run(SCRIPTS / "bench.py", ["--radius", "4", "--samples", "2", "--device", "cpu", "--steps", "20",
                                 "--compare-screen", "-o", str(out)], capsys, monkeypatch)
     result = json.loads(out.read_text())
-    plain = result["phases"]["cracked_without_screen"]
+    plain, screened = result["phases"]["cracked_without_screen"], result["phases"]["cracked"]
     assert plain["steps"] == 20 and plain["cell_steps_per_second"] > 0
-    assert plain["damage"] >= result["phases"]["cracked"]["damage"]  # timed after it, from its state
+    assert plain["start_damage"] == screened["start_damage"] >= 0.2  # from the same state ...
+    assert plain["damage"] == screened["damage"] and result["screen_states_equal"] is True  # ... to the same bits
+    assert result["contact_candidates_cracked_without_screen"] == result["contact_candidates_cracked"]
     assert "contact_screen" in result["kernel_ms_per_step_cracked"]
     assert "contact_screen" not in result["kernel_ms_per_step_cracked_without_screen"]
-    assert 0 <= result["contact_screened_cracked"] <= result["contact_candidates_cracked"]
+    assert result["compare_screen"] is True
 
 
 def test_contact_census(capsys, monkeypatch, tmp_path):
@@ -51,8 +53,8 @@ def test_contact_census(capsys, monkeypatch, tmp_path):
                                                 "--outlines", "rest", "-o", str(out)], capsys, monkeypatch)
     rows = json.loads(out.read_text())["rows"]
     assert [r["damage"] >= d for r, d in zip(rows, (0.2, 0.3))] == [True, True]
-    for r in rows:  # the screen keeps every overlapping pair
-        assert 0 < r["overlapping"] <= r["screened"] < r["candidates"] <= r["broken"] < r["beams"]
+    for r in rows:  # (the script itself checks that the kept pairs include every overlapping one)
+        assert 0 < r["overlapping"] <= r["kept"] < r["candidates"] <= r["broken"] < r["beams"]
     assert text.count("candidates") == 2
 
 
