@@ -417,8 +417,8 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         contact is zero; the same test in the frame of j (gap at phi_j, bound |phi_j - phi_i| r_i)
         proves it as well. The broken beams that neither test clears are the candidates: beam b
         goes into slot b % NSLOTS of the candidate list (one integer counter per slot, so the
-        candidates of a step do not queue on one atomic), and ``contact_screen`` and
-        ``contact_forces`` then run in full warps of candidates.
+        candidates of a step do not queue on one atomic); ``contact_screen`` then runs in full
+        warps of candidates, and ``contact_forces`` over the pairs it keeps.
         """
         b = wp.tid()
         i = beam_cells[b, 0]
