@@ -25,6 +25,7 @@ one big run)::
     where = {adhesion = [1.0, 5.0]}   # (a value or a list of values per grid key)
     set = {d_max = 0.8}               # get these Params fields
     strain_estimate = 0.014           # and this shrinkage for the --dry-run estimate
+    samples_per_job = 100             # and jobs of this many realisations
 
 Each job writes its own run file. A job whose file is complete is skipped, so rerunning a
 finished sweep does no work; a job with a checkpoint resumes from it; a job on a worker that dies
@@ -94,9 +95,10 @@ def load_campaign(path) -> dict:
     grid = data.get("grid", {})
     for n, o in enumerate(overrides):
         name = f"override[{n}]"
-        if (not isinstance(o, dict) or set(o) - {"where", "set", "strain_estimate"} or "where" not in o
-                or not ({"set", "strain_estimate"} & set(o))):
-            raise ParameterError(name, "a table with where = {...} and set = {...} and/or strain_estimate", o)
+        if (not isinstance(o, dict) or set(o) - {"where", "set", "strain_estimate", "samples_per_job"}
+                or "where" not in o or not ({"set", "strain_estimate", "samples_per_job"} & set(o))):
+            raise ParameterError(name, "a table with where = {...} and set = {...}, strain_estimate and/or "
+                                 "samples_per_job", o)
         where, values = o["where"], o.get("set", {})
         if not isinstance(where, dict) or not where or set(where) - set(grid):
             raise ParameterError(f"{name}.where", "a table of grid keys", where)
@@ -117,6 +119,10 @@ def load_campaign(path) -> dict:
             v = o["strain_estimate"]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
                 raise ParameterError(f"{name}.strain_estimate", "a number in (0, 1)", v)
+        if "samples_per_job" in o:
+            v = o["samples_per_job"]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ParameterError(f"{name}.samples_per_job", "a positive integer", v)
     return data
 
 
@@ -161,14 +167,16 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
         at = dict(zip(keys, point))
         values = dict(base, **at)
         strain = None
+        size = per_job
         for o in overrides:
             if _matches(o["where"], at):
                 values.update({k.replace("-", "_"): v for k, v in o.get("set", {}).items()})
                 strain = o.get("strain_estimate", strain)
+                size = o.get("samples_per_job", size)
         label = "_".join(f"{k}{_label_value(v)}" for k, v in zip(keys, point))
-        for j in range(math.ceil(samples / per_job)):
-            first = j * per_job
-            count = min(per_job, samples - first)
+        for j in range(math.ceil(samples / size)):
+            first = j * size
+            count = min(size, samples - first)
             params = Params(**values, samples=count, first_sample=first)
             stem = f"{name}_{label}_s{first:05d}" if label else f"{name}_s{first:05d}"
             jobs.append(Job(name=stem, params=params, path=out / f"{stem}.h5", checkpoint_every=every,

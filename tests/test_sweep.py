@@ -306,6 +306,24 @@ def test_overrides_set_parameters_of_matching_points(tmp_path):
     assert jobs[6, 5.0].strain_estimate == 0.014
 
 
+def test_overrides_set_the_job_size_of_matching_points(tmp_path):
+    path = tmp_path / "j.toml"
+    path.write_text(
+        "[campaign]\nname = 'j'\nsamples = 10\nsamples_per_job = 4\n[grid]\nradius = [5, 6]\n"
+        "[[override]]\nwhere = {radius = 5}\nsamples_per_job = 10\n"
+    )
+    jobs = expand_jobs(load_campaign(path), root=tmp_path)
+    sizes = {r: [(j.params.first_sample, j.params.samples) for j in jobs if j.params.radius == r] for r in (5, 6)}
+    assert sizes == {5: [(0, 10)], 6: [(0, 4), (4, 4), (8, 2)]}
+    assert [j.name for j in jobs if j.params.radius == 5] == ["j_radius5_s00000"]
+    for bad in ("0", "2.5", "true", "'4'"):
+        path.write_text(f"[campaign]\nsamples = 4\n[grid]\nradius = [5]\n[[override]]\nwhere = {{radius = 5}}\n"
+                        f"samples_per_job = {bad}\n")
+        with pytest.raises(ParameterError) as info:
+            load_campaign(path)
+        assert info.value.name == "override[0].samples_per_job"
+
+
 def test_paper_campaign_damage_ranges():
     from pathlib import Path
 
