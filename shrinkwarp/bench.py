@@ -31,9 +31,10 @@ def byte_model(model) -> dict:
     cell's neighbours sit a few rows away in memory and are loaded by their own threads of the
     same pass, so they are counted once, as those threads' reads (``gathers_per_access`` gives
     the extra bytes if every gather went to memory). ``reset_count`` zeroes the NSLOTS counters of
-    the contact candidate list and of the list ``contact_screen`` leaves. Contact evaluation of broken beams (polygon vertices, the candidate
-    list's counters and entries, results) is not in the model, and a broken end reads its contact
-    result instead of its geometry, so once beams have broken the model is only a rough guide.
+    the contact candidate list and of the list ``contact_screen`` leaves. Contact evaluation of
+    broken beams (polygon vertices, the candidate lists' counters and entries, results) is not in
+    the model, and a broken end reads its contact result instead of its geometry, so once beams
+    have broken the model is only a rough guide.
     Per-sample kernels and the launch latency of the seven kernels of a step (a few microseconds
     each, which matters at small sizes) move no modelled bytes.
     """

@@ -163,7 +163,8 @@ class Solver:
         pred_in, pred_out = self.pos_pred[parity], self.pos_pred[1 - parity]
         threads = self._contact_threads if m.num_beams else 0
         # contact_forces takes the screened list, or every candidate without the screen
-        listed = (self.touch_count, self.touch_beams) if self.screen_contacts else (self.contact_count, self.contact_beams)
+        listed = ((self.touch_count, self.touch_beams) if self.screen_contacts
+                  else (self.contact_count, self.contact_beams))
         return {
             "reset_count": self._launch(k.reset_count, NSLOTS, [self.contact_count, self.touch_count]),
             "beam_pass": self._launch(

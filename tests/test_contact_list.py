@@ -101,7 +101,7 @@ def _step_contacts(device, precision, state):
     solver = make_solver(6.0, device=device, precision=precision, contact_outlines="rest")
     _all_broken(solver)
     _random_state(solver, **STATES[state])
-    solver.step()  # the step's list: beam_pass -> contact_forces at the predicted state pos_pred[0]
+    solver.step()  # the step's lists: beam_pass -> contact_screen -> contact_forces at the predicted state pos_pred[0]
     return solver, solver.contact_result.numpy()
 
 
@@ -179,7 +179,8 @@ def _screen(solver, threads, reverse=False):
     solver.contact_beams.assign(beams)
     solver.touch_count.zero_()
     solver.contact_result.fill_(1.0)  # every entry the screen clears is set to zero
-    wp.launch(solver.kernels.contact_screen, dim=threads, inputs=solver.contact_screen_inputs(solver.pos_pred[0], threads),
+    wp.launch(solver.kernels.contact_screen, dim=threads,
+              inputs=solver.contact_screen_inputs(solver.pos_pred[0], threads),
               device=m.device)
     touch = solver.touch_count.numpy()
     assert not np.delete(touch, np.arange(NSLOTS) * COUNTER_STRIDE).any()  # padding untouched
