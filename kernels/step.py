@@ -129,17 +129,19 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         return load_step + 1
 
     @wp.func
-    def beam_frame(
+    def beam_outlines(
         b: int,
         beam_cells: wp.array2d(dtype=int),
         beam_rest_vector: wp.array(dtype=vec2),
         beam_edge_midpoint: wp.array(dtype=vec2),
+        cell_vertex_start: wp.array(dtype=int),
         pos: wp.array(dtype=vec3),
     ):
-        """Cells i, j of beam b and their centroids and rotations at positions ``pos``, in a frame
-        centred on the midpoint of the former shared edge: the overlap is a thin sliver along it,
-        so the Green's-theorem terms stay small and float32 rounding of the crossing points (large
-        along nearly parallel faces) multiplies no lever arm."""
+        """The outlines of beam b's cells i and j at positions ``pos``: for each its first vertex
+        and vertex count, and its centroid and rotation in a frame centred on the midpoint of the
+        former shared edge: the overlap is a thin sliver along it, so the Green's-theorem terms
+        stay small and float32 rounding of the crossing points (large along nearly parallel faces)
+        multiplies no lever arm."""
         i = beam_cells[b, 0]
         j = beam_cells[b, 1]
         pi = pos[i]
@@ -147,7 +149,10 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         midpoint = beam_edge_midpoint[b]
         x_i = vec2(pi[0], pi[1]) - midpoint
         x_j = beam_rest_vector[b] + vec2(pj[0], pj[1]) - midpoint
-        return i, j, x_i, pi[2], x_j, pj[2]
+        start_i = cell_vertex_start[i]
+        start_j = cell_vertex_start[j]
+        return (start_i, cell_vertex_start[i + 1] - start_i, x_i, pi[2],
+                start_j, cell_vertex_start[j + 1] - start_j, x_j, pj[2])
 
     @wp.func
     def beam_contact(
@@ -163,13 +168,11 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         size: scalar,
     ):
         """Contact of broken beam b at positions ``pos``: repulsion E_c A_ov / l0 (MODEL.md 3),
-        the outlines scaled by ``size`` about their centroids (in the frame of ``beam_frame``)."""
-        i, j, x_i, phi_i, x_j, phi_j = beam_frame(b, beam_cells, beam_rest_vector, beam_edge_midpoint, pos)
-        start_i = cell_vertex_start[i]
-        start_j = cell_vertex_start[j]
+        the outlines scaled by ``size`` about their centroids (in the frame of ``beam_outlines``)."""
+        start_i, count_i, x_i, phi_i, start_j, count_j, x_j, phi_j = beam_outlines(
+            b, beam_cells, beam_rest_vector, beam_edge_midpoint, cell_vertex_start, pos)
         f, ti, tj = contact_force(
-            vertex_local, start_i, cell_vertex_start[i + 1] - start_i, x_i, phi_i,
-            start_j, cell_vertex_start[j + 1] - start_j, x_j, phi_j,
+            vertex_local, start_i, count_i, x_i, phi_i, start_j, count_j, x_j, phi_j,
             wp.length(beam_rest_vector[b]), contact_modulus, beam_edge_normal[b], size,
         )
         return vec4(f[0], f[1], ti, tj)
@@ -188,13 +191,10 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
     ):
         """True if ``beam_contact`` of beam b is zero by its first, separating-axis test (with the
         margin of ``apart``)."""
-        i, j, x_i, phi_i, x_j, phi_j = beam_frame(b, beam_cells, beam_rest_vector, beam_edge_midpoint, pos)
-        start_i = cell_vertex_start[i]
-        start_j = cell_vertex_start[j]
-        return apart(
-            vertex_local, start_i, cell_vertex_start[i + 1] - start_i, x_i, phi_i,
-            start_j, cell_vertex_start[j + 1] - start_j, x_j, phi_j, beam_edge_normal[b], size,
-        )
+        start_i, count_i, x_i, phi_i, start_j, count_j, x_j, phi_j = beam_outlines(
+            b, beam_cells, beam_rest_vector, beam_edge_midpoint, cell_vertex_start, pos)
+        return apart(vertex_local, start_i, count_i, x_i, phi_i, start_j, count_j, x_j, phi_j,
+                     beam_edge_normal[b], size)
 
     @wp.func
     def outline_size(

@@ -22,7 +22,6 @@ import numpy as np
 
 def census(*, radius, samples, adhesion, outlines, device, drive_rate, relax, damages, seed=0) -> list[dict]:
     import warp as wp
-    from shrinkwarp.kernels.step import COUNTER_STRIDE, NSLOTS
 
     from shrinkwarp.bench import _damage, _set_rate
     from shrinkwarp.device import init_warp
@@ -50,13 +49,8 @@ def census(*, radius, samples, adhesion, outlines, device, drive_rate, relax, da
         # breaking, contact_screen, contact_forces), then, independently of the screen, the
         # contacts of every candidate: which of them overlap
         solver._beam_pass(0)
-        count = solver.contact_count.numpy()[::COUNTER_STRIDE]
-        cap = solver.contact_beams.shape[0] // NSLOTS
-        listed = solver.contact_beams.numpy()
-        beams = np.concatenate([listed[s * cap : s * cap + n] for s, n in enumerate(count)])
-        kept_count = solver.touch_count.numpy()[::COUNTER_STRIDE]
-        kept_list = solver.touch_beams.numpy()
-        kept = np.concatenate([kept_list[s * cap : s * cap + n] for s, n in enumerate(kept_count)])
+        beams = _entries(solver.contact_count, solver.contact_beams)
+        kept = _entries(solver.touch_count, solver.touch_beams)
         every = wp.zeros_like(solver.contact_result)
         threads = solver._contact_threads
         wp.launch(solver.kernels.contact_forces, dim=threads, device=m.device, inputs=solver.contact_forces_inputs(
@@ -73,6 +67,15 @@ def census(*, radius, samples, adhesion, outlines, device, drive_rate, relax, da
             "overlapping": len(overlapping),
         })
     return rows
+
+
+def _entries(count, beams) -> np.ndarray:
+    """The entries of a list of NSLOTS segments (``beam_pass`` / ``contact_screen`` layout)."""
+    from shrinkwarp.kernels.step import COUNTER_STRIDE, NSLOTS
+
+    cap = beams.shape[0] // NSLOTS
+    listed = beams.numpy()
+    return np.concatenate([listed[s * cap : s * cap + n] for s, n in enumerate(count.numpy()[::COUNTER_STRIDE])])
 
 
 def main(argv=None) -> int:

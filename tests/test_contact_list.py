@@ -41,11 +41,11 @@ STATES = {
 }
 
 
-def _full_list(solver, threads, reverse=False):
-    """``contact_forces`` over a list of every broken beam, at the positions of ``pos_pred[0]``."""
-    m = solver.model
+def _broken_list(solver, reverse=False):
+    """A candidate list (counters, entries) of every broken beam, in the layout of ``beam_pass``;
+    with ``reverse`` each segment in the opposite order."""
     broken = np.flatnonzero(solver.state.beam_break_step.numpy() >= 0)
-    cap = contact_list_capacity(m.num_beams)
+    cap = contact_list_capacity(solver.model.num_beams)
     beams = np.zeros(NSLOTS * cap, dtype=np.int32)
     count = np.zeros(NSLOTS * COUNTER_STRIDE, dtype=np.int32)
     for slot in range(NSLOTS):
@@ -55,6 +55,13 @@ def _full_list(solver, threads, reverse=False):
         assert len(own) <= cap
         beams[slot * cap : slot * cap + len(own)] = own
         count[slot * COUNTER_STRIDE] = len(own)
+    return count, beams
+
+
+def _full_list(solver, threads, reverse=False):
+    """``contact_forces`` over a list of every broken beam, at the positions of ``pos_pred[0]``."""
+    m = solver.model
+    count, beams = _broken_list(solver, reverse)
     result = wp.zeros_like(solver.contact_result)
     wp.launch(
         solver.kernels.contact_forces,
@@ -167,14 +174,8 @@ def _screen(solver, threads, reverse=False):
     """``contact_screen`` over a list of every broken beam at ``pos_pred[0]``: (the beams it keeps,
     the beams it gave a zero contact)."""
     m = solver.model
-    broken = np.flatnonzero(solver.state.beam_break_step.numpy() >= 0)
     cap = contact_list_capacity(m.num_beams)
-    beams = np.zeros(NSLOTS * cap, dtype=np.int32)
-    count = np.zeros(NSLOTS * COUNTER_STRIDE, dtype=np.int32)
-    for slot in range(NSLOTS):
-        own = broken[broken % NSLOTS == slot]
-        beams[slot * cap : slot * cap + len(own)] = own[::-1] if reverse else own
-        count[slot * COUNTER_STRIDE] = len(own)
+    count, beams = _broken_list(solver, reverse)
     solver.contact_count.assign(count)
     solver.contact_beams.assign(beams)
     solver.touch_count.zero_()
