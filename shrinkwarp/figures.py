@@ -890,35 +890,47 @@ def fig8_susceptibility_collapse(stats_list, result, fig, *, fit: str = "joint")
 
 
 def fig9_critical_shift(result, fig):
-    """Fig. 9: d_c(R) - d_c(inf) versus R (log-log) with d_c(inf) of the joint collapse.
+    """Fig. 9: |d_c(R) - d_c(inf)| versus R (log-log) with d_c(inf) of the joint collapse.
 
-    Line: A R^(-1/nu) fitted with that d_c(inf) (the paper's procedure); dashed, where there
-    are three sizes or more: the fit with d_c(inf) free. Sizes with d_c(R) <= d_c(inf) cannot
-    be drawn on log axes and are listed in the title.
+    The paper's d_c(R) falls towards d_c(inf); where it rises (d_c(R) below d_c(inf)) the size of
+    the shift is drawn all the same, with open markers, and the legend says so. Line: |A|
+    R^(-1/nu) fitted with that d_c(inf) (the paper's procedure; A < 0 for an approach from below);
+    dashed, where there are three sizes or more: the fit with d_c(inf) free. Sizes with d_c(R) =
+    d_c(inf) or without a d_c cannot be drawn on log axes and are listed in the title.
     """
     p = collapse_parameters(result, fit="joint")
     sizes, dc, err = p["sizes"], p["d_c_of_R"], p["d_c_err_of_R"]
     if len(sizes) < 2:
         raise ValueError("fig9 needs the d_c of at least two radii")
-    ax = fig.add_subplot(1, 1, 1)
+    err = err if len(err) == len(sizes) else np.full(len(sizes), np.nan)
     diff = dc - p["d_c"]
-    ok = diff > 0
-    ax.errorbar(sizes[ok], diff[ok], err[ok] if len(err) == len(sizes) else None, fmt="o", color="C0",
-                label=rf"$d_c(\infty)$ = {p['d_c']:.4f} (joint collapse)", capsize=2)
+    drawn = np.isfinite(diff) & (diff != 0)
+    if not drawn.any():
+        raise ValueError("fig9: no radius with a d_c(R) other than d_c(inf)")
+    ax = fig.add_subplot(1, 1, 1)
+    above, below = diff > 0, diff < 0
+    inf_label = rf"$d_c(\infty)$ = {p['d_c']:.4f} (joint collapse)"
+    if above.any():
+        ax.errorbar(sizes[above], diff[above], err[above], fmt="o", color="C0", capsize=2, label=inf_label)
+    if below.any():
+        note = r"open: $d_c(R) < d_c(\infty)$"
+        ax.errorbar(sizes[below], -diff[below], err[below], fmt="o", color="C0", mfc="none", capsize=2,
+                    label=note if above.any() else f"{inf_label}; {note}")
     rr = np.geomspace(sizes.min(), sizes.max(), 50)
     fixed = p["shift_fixed"]
     if np.isfinite(fixed.get("A", math.nan)) and np.isfinite(fixed.get("inv_nu", math.nan)):
-        ax.plot(rr, fixed["A"] * rr ** (-fixed["inv_nu"]), "k-", lw=1,
-                label=rf"$A R^{{-1/\nu}}$, $1/\nu$ = {fixed['inv_nu']:.3f} ± {fixed.get('inv_nu_err', math.nan):.2g}")
+        ax.plot(rr, abs(fixed["A"]) * rr ** (-fixed["inv_nu"]), "k-", lw=1,
+                label=rf"$|A| R^{{-1/\nu}}$, A = {fixed['A']:.3g}, $1/\nu$ = {fixed['inv_nu']:.3f} "
+                      rf"± {fixed.get('inv_nu_err', math.nan):.2g}")
     free = p["shift_free"]
     # a degenerate free fit (1/nu at a bound: no resolvable shift) is not drawn
     if (isinstance(free, dict) and not free.get("degenerate", False) and np.isfinite(free.get("inv_nu", math.nan))
             and 0 <= free.get("d_c_inf", -1) <= 1):
         dfree = dc - free["d_c_inf"]
-        good = dfree > 0
-        ax.plot(sizes[good], dfree[good], "s", mfc="none", color="C1",
+        good = np.isfinite(dfree) & (dfree != 0)
+        ax.plot(sizes[good], np.abs(dfree[good]), "s", mfc="none", color="C1",
                 label=rf"free fit: $d_c(\infty)$ = {free['d_c_inf']:.4f}, $1/\nu$ = {free['inv_nu']:.3f}")
-        ax.plot(rr, free["A"] * rr ** (-free["inv_nu"]), "--", color="C1", lw=1)
+        ax.plot(rr, abs(free["A"]) * rr ** (-free["inv_nu"]), "--", color="C1", lw=1)
     ax.set_xscale("log")
     ax.set_yscale("log")
     from matplotlib.ticker import NullFormatter, ScalarFormatter
@@ -927,9 +939,10 @@ def fig9_critical_shift(result, fig):
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(sizes)
     ax.set_xlabel("R")
-    ax.set_ylabel(r"$d_c(R) - d_c(\infty)$")
-    if (~ok).any():
-        ax.set_title("not drawn (d_c(R) <= d_c(inf)): R = " + ", ".join(f"{r:g}" for r in sizes[~ok]), fontsize=8)
+    ax.set_ylabel(r"$|d_c(R) - d_c(\infty)|$")
+    if (~drawn).any():
+        ax.set_title("not drawn (no d_c, or d_c(R) = d_c(inf)): R = " + ", ".join(f"{r:g}" for r in sizes[~drawn]),
+                     fontsize=8)
     ax.legend(fontsize=7)
     return fig
 

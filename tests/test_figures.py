@@ -237,6 +237,34 @@ def test_collapse_inset_goes_where_the_curves_are_not():
     assert order == ["upper left", "upper right", "lower right", "lower left"]
 
 
+def test_critical_shift_drawn_for_an_approach_from_below():
+    """Fig. 9 on log axes: d_c(R) rising towards d_c(inf) (as at adhesion 5, R = 30 and 60) is
+    drawn as |d_c(R) - d_c(inf)| with open markers, the fit line as |A| R^(-1/nu)."""
+    from matplotlib.figure import Figure
+
+    result = {"fits": {"joint": {"params": {"d_c": 0.4647, "inv_nu": 0.88}}},
+              "sizes": [30.0, 60.0, 90.0], "d_c_of_R": [0.430, 0.452, np.nan], "d_c_err_of_R": [0.005, 0.004, 0.01],
+              "dc_shift_fixed_limit": {"A": -0.7, "A_err": 0.1, "inv_nu": 0.88, "inv_nu_err": 0.05}}
+    ax = figures.fig9_critical_shift(result, Figure()).axes[0]
+    points = [c for c in ax.containers]  # the errorbar containers: one, of the open markers
+    assert len(points) == 1
+    line = points[0].lines[0]
+    assert line.get_markerfacecolor() == "none"
+    np.testing.assert_allclose(line.get_ydata(), [0.4647 - 0.430, 0.4647 - 0.452])
+    fit = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-" and len(ln.get_xdata()) == 50][0]
+    np.testing.assert_allclose(fit.get_ydata()[0], 0.7 * 30.0 ** -0.88)
+    assert "open" in " ".join(t.get_text() for t in ax.get_legend().get_texts())
+    assert "R = 90" in ax.get_title()  # no d_c there
+    # one size above, one below: a filled and an open set
+    result["d_c_of_R"] = [0.480, 0.452, 0.47]
+    ax = figures.fig9_critical_shift(result, Figure()).axes[0]
+    faces = sorted(str(c.lines[0].get_markerfacecolor()) for c in ax.containers)
+    assert len(faces) == 2 and "none" in faces
+    result["d_c_of_R"] = [0.4647, np.nan, np.nan]
+    with pytest.raises(ValueError, match="no radius"):
+        figures.fig9_critical_shift(result, Figure())
+
+
 def test_log_band_reaches_below_the_axis_where_the_error_exceeds_the_mean():
     from matplotlib.figure import Figure
 
