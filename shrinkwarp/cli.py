@@ -593,8 +593,8 @@ def _throughputs(texts, radius_of):
                     key = (_device_kind(r.get("device", "")), radius_of[r["job"]])
                     c, t = sums.get(key, (0.0, 0.0))
                     sums[key] = (c + cells, t + secs)
-            else:
-                rate = float(np.mean([ph["cell_steps_per_second"] for ph in data["phases"].values()]))
+            else:  # the solver's two phases; cracked_without_screen (--compare-screen) is not its step
+                rate = float(np.mean([data["phases"][k]["cell_steps_per_second"] for k in ("intact", "cracked")]))
         except (ValueError, KeyError, TypeError, AttributeError):
             raise ParameterError("throughput", "a number, or a `shrinkwarp bench` or `sweep --record` JSON file",
                                  text) from None
