@@ -294,9 +294,15 @@ def test_paper_campaign_expands():
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
     jobs = expand_jobs(load_campaign(path), root=path.parent)
-    assert len(jobs) == 4 * 8 * 4
+    # jobs of 25, but the five R = 30 points not run in jobs of 25 (one job of 100 each)
+    assert len(jobs) == 4 * 8 * 4 - 5 * 3
     assert {j.params.radius for j in jobs} == {30, 60, 90, 120}
-    assert sum(j.params.samples for j in jobs if j.params.radius == 60 and j.params.adhesion == 0.08) == 100
+    for radius in (30, 60, 90, 120):
+        for adhesion in (0.001, 0.0016, 0.008, 0.02, 0.08, 0.3, 1.0, 5.0):
+            point = [j.params for j in jobs if j.params.radius == radius and j.params.adhesion == adhesion]
+            assert sum(p.samples for p in point) == 100
+            whole = radius == 30 and adhesion not in (0.08, 1.0, 5.0)
+            assert [p.samples for p in point] == ([100] if whole else [25] * 4), (radius, adhesion)
 
 
 def test_overrides_set_parameters_of_matching_points(tmp_path):
