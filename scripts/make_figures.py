@@ -296,14 +296,54 @@ def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_da
                     chosen = classify_h5(cache, explicit=True)
                     log(f"wrote {cache}")
         else:
-            chosen = max(group["stats"], key=lambda s: s.samples)
-            if len(group["stats"]) > 1:
-                inv.notes.append(f"{chosen.path.name}: used (K = {chosen.samples}), the largest of "
-                                 f"{len(group['stats'])} statistics files of one grid point; give their run files "
-                                 "to pool all realisations")
+            chosen = _pool_statistics(group["stats"], out, point, inv, log)
         points[point] = Point(mode=point[0], radius=point[1], adhesion=point[2], stats_path=chosen.path,
                               stats=read_stats(chosen.path), runs=[r.path for r in runs])
     return points
+
+
+def _pool_statistics(members, out: Path, point, inv: Inventory, log) -> FileInfo:
+    """The statistics of a grid point that has no run files here: the largest file, pooled with
+    every other whose realisations it lacks (``shrinkwarp pool``: the jobs analysed where they ran)
+    into ``OUT/stats/``, where the files pool; otherwise the largest, and a note says why."""
+    from shrinkwarp.analysis.pool import write_pooled_stats
+    from shrinkwarp.analysis.stats import read_stats
+    from shrinkwarp.io import RunFileError
+
+    ranked = sorted(members, key=lambda s: (-s.samples, s.path.name))
+    if len(ranked) == 1:
+        return ranked[0]
+    seeds = {id(s): set(read_stats(s.path)["per_realisation"].get("lattice_seed", [])) for s in ranked}
+    taken, covered, overlapping = [ranked[0]], set(seeds[id(ranked[0])]), []
+    for s in ranked[1:]:
+        if seeds[id(s)] and not seeds[id(s)] & covered:
+            taken.append(s)
+            covered |= seeds[id(s)]
+        else:
+            overlapping.append(s.path.name)
+    largest = ranked[0]
+    left = f" ({', '.join(overlapping)} left out: realisations also in another)" if overlapping else ""
+    if len(taken) == 1:
+        inv.notes.append(f"{largest.path.name}: used (K = {largest.samples}), the largest of {len(ranked)} statistics "
+                         f"files of one grid point{left}")
+        return largest
+    taken.sort(key=lambda s: int(s.params.get("first_sample", 0)))  # the jobs' order, as their run files pool
+    # the name the jobs share (NAME_sNNNNN_stats.h5 from a sweep), the commonest where they differ
+    stems = [re.sub(r"_s\d{5}$", "", re.sub(r"_stats$", "", s.path.stem)) for s in taken]
+    stem = max(stems, key=stems.count)
+    target = out / "stats" / f"{stem}_pooled_stats.h5"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        write_pooled_stats([s.path for s in taken], target)
+    except RunFileError as exc:
+        inv.notes.append(f"{largest.path.name}: used (K = {largest.samples}), the largest of {len(ranked)} statistics "
+                         f"files of one grid point; they do not pool: {exc}")
+        return largest
+    pooled = classify_h5(target, explicit=True)
+    log(f"pooled {len(taken)} statistics files of {point[0]} R = {point[1]:g}"
+        + ("" if point[2] is None else f", adhesion {point[2]:g}") + f" ({pooled.samples} realisations, no p(m)) "
+        f"into {target}{left}")
+    return pooled
 
 
 def nearest(values, target):

@@ -147,6 +147,18 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--pm-damages", default=None, help="comma-separated damages for p(m) (default 0.5, 1, 1.5 x d_c)")
     ana.add_argument("--no-plot", action="store_true", help="no PNGs")
 
+    pool = sub.add_parser(
+        "pool",
+        help="pool statistics files of disjoint realisations of one system (jobs analysed apart) into one",
+        description="The curves, per-realisation rows and d_c with its bootstrap that `analyze` gives for all the run "
+        "files together, from their statistics files (jobs analysed where they ran, whose run files stayed there). "
+        "p(m) does not pool: the pooled file has no distributions.",
+    )
+    pool.add_argument("stats_files", type=Path, nargs="+", metavar="STATS",
+                      help="statistics files written by `shrinkwarp analyze` (since 2026-12-24), in the order their "
+                      "rows are to go (the jobs' order: the same d_c bootstrap as analyze of the run files)")
+    pool.add_argument("-o", "--output", type=Path, required=True, help="statistics file of the pooled ensemble")
+
     sw = sub.add_parser(
         "sweep",
         help="run a campaign (grid of parameters x realisation batches) on a dask.distributed cluster",
@@ -365,6 +377,23 @@ def _cmd_analyze(args) -> int:
 
         for png in plot_analysis(analysis, output.with_suffix("")):
             print(f"wrote {png}")
+    return 0
+
+
+def _cmd_pool(args) -> int:
+    from .analysis.pool import write_pooled_stats
+
+    for path in args.stats_files:
+        if path.resolve() == args.output.resolve():
+            raise ParameterError("output", "a file other than the statistics files pooled", str(args.output))
+    _check_output(args.output, derived=True)
+    pooled = write_pooled_stats(args.stats_files, args.output)
+    crit = pooled["critical"]
+    print(f"wrote {args.output}: {pooled['curves'].samples} realisations from {len(args.stats_files)} statistics "
+          f"file(s), damage grid to {pooled['damage'][-1]:.4f}, d_c = {crit.d_c:.4f} +- {crit.d_c_err:.4f} "
+          f"(max of <M_av>), max of <M_max^2nd> at {crit.d_second:.4f} +- {crit.d_second_err:.4f}; no p(m)")
+    for warning in crit.warnings():
+        print(f"shrinkwarp: warning: {warning}", file=sys.stderr)
     return 0
 
 
@@ -639,6 +668,8 @@ def main(argv=None) -> int:
             return _cmd_quasistatic(args)
         if args.command == "analyze":
             return _cmd_analyze(args)
+        if args.command == "pool":
+            return _cmd_pool(args)
         if args.command == "collapse":
             return _cmd_collapse(args)
         if args.command == "sweep":

@@ -19,7 +19,7 @@ import numpy as np
 from .fragments import FragmentHistory
 
 __all__ = ["EnsembleCurves", "ensemble_curves", "peak_position", "peak_on_edge", "peak_bootstrap", "CriticalDamage",
-           "critical_damage"]
+           "critical_damage", "critical_from_rows", "curve_statistics"]
 
 CURVES = ("m_max", "m_second", "m_av", "m_av_m0", "n_fragments")
 
@@ -76,11 +76,17 @@ def damage_grid(histories, step: float) -> np.ndarray:
 def ensemble_curves(histories: list[FragmentHistory], *, step: float = 0.002) -> EnsembleCurves:
     """Average the fragment histories of K realisations on a damage grid of spacing ``step``."""
     grid = damage_grid(histories, step)
-    per = _sampled(histories, grid)
-    k = len(histories)
-    means = {name: v.mean(axis=0) for name, v in per.items()}
-    errors = {name: (v.std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(len(grid), np.nan)) for name, v in per.items()}
-    return EnsembleCurves(damage=grid, samples=k, errors=errors, per_realisation=per, **means)
+    return curve_statistics(grid, _sampled(histories, grid))
+
+
+def curve_statistics(grid, per: dict) -> EnsembleCurves:
+    """Means and standard errors of the per-realisation curves ``per`` (name -> (K, G), every
+    name of ``CURVES``) on ``grid``."""
+    k = len(per["m_av"])
+    means = {name: per[name].mean(axis=0) for name in CURVES}
+    errors = {name: (per[name].std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(len(grid), np.nan))
+              for name in CURVES}
+    return EnsembleCurves(damage=grid, samples=k, errors=errors, per_realisation={n: per[n] for n in CURVES}, **means)
 
 
 def peak_on_edge(y: np.ndarray) -> bool:
@@ -183,10 +189,17 @@ def critical_damage(histories, *, step: float = 0.002, n_boot: int = 200, seed: 
     """d_c(R) with a bootstrap over realisations."""
     grid = damage_grid(histories, step)
     per = _sampled(histories, grid)
-    m_av = per["m_av"]
+    return critical_from_rows(grid, per["m_av"], per["m_second"], n_boot=n_boot, seed=seed)
+
+
+def critical_from_rows(grid, m_av, m_second, *, n_boot: int = 200, seed: int = 0) -> CriticalDamage:
+    """d_c from the per-realisation curves (K, G) of <M_av> and <M_max^2nd> on ``grid``, as
+    ``critical_damage`` computes it from the fragment histories (and ``analysis.pool`` from the
+    rows of statistics files)."""
+    m_av = np.asarray(m_av, dtype=float)
     # the same resamples for both peaks: the generator of one seed draws the same picks
     c = peak_bootstrap(grid, m_av, n_boot=n_boot, seed=seed)
-    s = peak_bootstrap(grid, per["m_second"], n_boot=n_boot, seed=seed)
+    s = peak_bootstrap(grid, m_second, n_boot=n_boot, seed=seed)
     c_edge, s_edge, boot_c, nan = c["on_edge"], s["on_edge"], c["boot"], float("nan")
     return CriticalDamage(
         d_c=c["position"],
@@ -200,5 +213,5 @@ def critical_damage(histories, *, step: float = 0.002, n_boot: int = 200, seed: 
         d_second_on_edge=s_edge,
         boot_on_edge=c["boot_on_edge"],
         boot_percentiles=tuple(float(v) for v in np.percentile(boot_c, [16, 50, 84])) if n_boot else (nan,) * 3,
-        samples=len(histories),
+        samples=len(m_av),
     )

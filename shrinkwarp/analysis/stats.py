@@ -11,6 +11,8 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
     /per_realisation/  m_max, m_av: (K, G) the curve of every realisation (for bootstraps);
+                       since 2026-12-24 also m_second, m_av_m0, n_fragments, so that the
+                       statistics of disjoint realisations pool exactly (``analysis.pool``);
                        lattice_seed: (K,) which realisation each row is (for pairing);
                        final_step, final_damage, final_strain, stop_reason: (K,) how each run
                        ended; strain: (K, G) the shrinkage at which each realisation reached
@@ -22,7 +24,8 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                     d_second_on_edge, boot_on_edge, boot_p16, boot_p50, boot_p84 (see
                     ``CriticalDamage``; files written before these were added lack them);
                     dataset boot_d_c (the bootstrap values of d_c)
-    /distributions/<k>/  attrs damage, fit range, log-normal mu, sigma (+ errors), power-law tau
+    /distributions/<k>/  (none in a file pooled from statistics files: attribute
+                    distributions_note says why) attrs damage, fit range, log-normal mu, sigma (+ errors), power-law tau
                     (+ error), log-likelihoods, AIC of both, preferred; bootstrap_power_law_tau_err,
                     bootstrap_lognormal_mu_err, bootstrap_lognormal_sigma_err (over resampled
                     realisations), bootstrap_n_boot, bootstrap_failed; datasets edges, centres,
@@ -46,7 +49,7 @@ from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_runs
 
 __all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "resolve_source", "pooled_masses",
-           "mass_distribution", "strain_at_damage", "realisation_records"]
+           "mass_distribution", "strain_at_damage", "realisation_records", "write_body"]
 
 STATS_FORMAT = "shrinkwarp.stats"
 STATS_VERSION = 1
@@ -255,50 +258,57 @@ def write_stats(analysis: Analysis, path, *, relative_sources: bool = True) -> P
         f.attrs["excluded_json"] = json.dumps(excluded)  # diverged realisations left out
         f.attrs["step"] = analysis.step
         f.attrs["shrinkwarp_version"] = __version__
-        g = f.create_group("curves")
-        g["damage"] = analysis.curves.damage
-        for name in CURVES:
-            g[name] = getattr(analysis.curves, name)
-            g[name + "_err"] = analysis.curves.errors[name]
-        per = f.create_group("per_realisation")
-        for name in ("m_max", "m_av"):
-            per.create_dataset(name, data=analysis.curves.per_realisation[name], compression="gzip")
-        # which realisation each row is (for pairing), how its run ended and when it reached each
-        # damage: the run details of a study whose run files are gone (kept on a GPU machine, say)
-        for name, value in realisation_records(run, analysis.curves.damage).items():
-            if name == "stop_reason":
-                per.create_dataset(name, data=np.array(value, dtype=object), dtype=h5py.string_dtype())
-            elif name == "strain":  # (K, G): single precision is ample for a shrinkage, and half the bytes
-                per.create_dataset(name, data=value.astype(np.float32), compression="gzip", shuffle=True)
-            else:
-                per.create_dataset(name, data=value)
-        c = f.create_group("critical")
-        crit = analysis.critical
-        for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot", "d_c_on_edge",
-                    "d_second_on_edge", "boot_on_edge"):
-            c.attrs[key] = getattr(crit, key)
-        for q, value in zip((16, 50, 84), crit.boot_percentiles):
-            c.attrs[f"boot_p{q}"] = value
-        c["boot_d_c"] = crit.boot_d_c
-        dists = f.create_group("distributions")
-        for k, entry in enumerate(analysis.distributions):
-            h = dists.create_group(f"{k:02d}")
-            h.attrs["damage"] = entry["damage"]
-            h.attrs["fit_m_min"] = entry["m_min"]
-            h.attrs["fit_m_max"] = entry["m_max"]
-            hist = entry["histogram"]
-            for name in ("edges", "centres", "density", "density_err", "counts"):
-                h[name] = getattr(hist, name)
-            if "comparison" in entry:
-                attrs = {}
-                _flatten("", entry["comparison"], attrs)
-                for key, value in attrs.items():
-                    h.attrs[key] = value
-                for key, value in entry.get("bootstrap", {}).items():
-                    h.attrs[f"bootstrap_{key}"] = value
-            else:
-                h.attrs["fit_error"] = entry["fit_error"]
+        write_body(f, analysis.curves, realisation_records(run, analysis.curves.damage), analysis.critical,
+                   analysis.distributions)
     return path
+
+
+def write_body(f, curves, records: dict, crit, distributions) -> None:
+    """The groups of a statistics file below its root attributes: /curves, /per_realisation (every
+    curve of ``CURVES`` and the ``records`` of ``realisation_records``), /critical and
+    /distributions (``analyze_run``'s entries; none for a pooled file)."""
+    g = f.create_group("curves")
+    g["damage"] = curves.damage
+    for name in CURVES:
+        g[name] = getattr(curves, name)
+        g[name + "_err"] = curves.errors[name]
+    per = f.create_group("per_realisation")
+    for name in CURVES:
+        per.create_dataset(name, data=curves.per_realisation[name], compression="gzip")
+    # which realisation each row is (for pairing), how its run ended and when it reached each
+    # damage: the run details of a study whose run files are gone (kept on a GPU machine, say)
+    for name, value in records.items():
+        if name == "stop_reason":
+            per.create_dataset(name, data=np.array(value, dtype=object), dtype=h5py.string_dtype())
+        elif name == "strain":  # (K, G): single precision is ample for a shrinkage, and half the bytes
+            per.create_dataset(name, data=np.asarray(value).astype(np.float32), compression="gzip", shuffle=True)
+        else:
+            per.create_dataset(name, data=value)
+    c = f.create_group("critical")
+    for key in ("d_c", "d_c_err", "d_second", "d_second_err", "peak_m_av", "n_boot", "d_c_on_edge",
+                "d_second_on_edge", "boot_on_edge"):
+        c.attrs[key] = getattr(crit, key)
+    for q, value in zip((16, 50, 84), crit.boot_percentiles):
+        c.attrs[f"boot_p{q}"] = value
+    c["boot_d_c"] = crit.boot_d_c
+    dists = f.create_group("distributions")
+    for k, entry in enumerate(distributions):
+        h = dists.create_group(f"{k:02d}")
+        h.attrs["damage"] = entry["damage"]
+        h.attrs["fit_m_min"] = entry["m_min"]
+        h.attrs["fit_m_max"] = entry["m_max"]
+        hist = entry["histogram"]
+        for name in ("edges", "centres", "density", "density_err", "counts"):
+            h[name] = getattr(hist, name)
+        if "comparison" in entry:
+            attrs = {}
+            _flatten("", entry["comparison"], attrs)
+            for key, value in attrs.items():
+                h.attrs[key] = value
+            for key, value in entry.get("bootstrap", {}).items():
+                h.attrs[f"bootstrap_{key}"] = value
+        else:
+            h.attrs["fit_error"] = entry["fit_error"]
 
 
 def resolve_source(stats_path, source, attrs) -> Path:
