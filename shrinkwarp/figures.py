@@ -940,9 +940,13 @@ def fig9_critical_shift(result, fig):
     ax.set_xticks(sizes)
     ax.set_xlabel("R")
     ax.set_ylabel(r"$|d_c(R) - d_c(\infty)|$")
+    title = []
+    if above.any() and below.any():  # the law has one sign of A: say that the shifts have both
+        title.append("shifts of both signs")
     if (~drawn).any():
-        ax.set_title("not drawn (no d_c, or d_c(R) = d_c(inf)): R = " + ", ".join(f"{r:g}" for r in sizes[~drawn]),
-                     fontsize=8)
+        title.append("not drawn (no d_c, or d_c(R) = d_c(inf)): R = " + ", ".join(f"{r:g}" for r in sizes[~drawn]))
+    if title:
+        ax.set_title("; ".join(title), fontsize=8)
     ax.legend(fontsize=7)
     return fig
 

@@ -259,7 +259,7 @@ def test_critical_shift_drawn_for_an_approach_from_below():
     result["d_c_of_R"] = [0.480, 0.452, 0.47]
     ax = figures.fig9_critical_shift(result, Figure()).axes[0]
     faces = sorted(str(c.lines[0].get_markerfacecolor()) for c in ax.containers)
-    assert len(faces) == 2 and "none" in faces
+    assert len(faces) == 2 and "none" in faces and ax.get_title() == "shifts of both signs"
     result["d_c_of_R"] = [0.4647, np.nan, np.nan]
     with pytest.raises(ValueError, match="no radius"):
         figures.fig9_critical_shift(result, Figure())
