@@ -296,53 +296,77 @@ def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_da
                     chosen = classify_h5(cache, explicit=True)
                     log(f"wrote {cache}")
         else:
-            chosen = _pool_statistics(group["stats"], out, point, inv, log)
+            chosen = _pool_statistics(group["stats"], out, point, inv, log, step=step)
+        if runs:
+            # statistics files of the same point that hold other realisations (the jobs of earlier
+            # leases, analysed where they ran): pooled with the analysis of the runs here
+            others = [s for s in group["stats"] if s is not chosen and not {Path(x).name for x in s.sources} <= run_names]
+            if others:
+                chosen = _pool_statistics([chosen, *others], out, point, inv, log, step=step, prefer=chosen)
         points[point] = Point(mode=point[0], radius=point[1], adhesion=point[2], stats_path=chosen.path,
                               stats=read_stats(chosen.path), runs=[r.path for r in runs])
     return points
 
 
-def _pool_statistics(members, out: Path, point, inv: Inventory, log) -> FileInfo:
-    """The statistics of a grid point that has no run files here: the largest file, pooled with
-    every other whose realisations it lacks (``shrinkwarp pool``: the jobs analysed where they ran)
-    into ``OUT/stats/``, where the files pool; otherwise the largest, and a note says why."""
+def _pool_statistics(members, out: Path, point, inv: Inventory, log, *, step: float, prefer=None) -> FileInfo:
+    """The statistics of a grid point from its statistics files ``members``: the largest (or
+    ``prefer``, the analysis of the point's run files here), pooled with every other whose
+    realisations it lacks (``shrinkwarp pool``: jobs analysed where they ran, in other leases)
+    into ``OUT/stats/``; otherwise that one, and a note says why the others were left out. A
+    pooled point has no p(m)."""
     from shrinkwarp.analysis.pool import write_pooled_stats
     from shrinkwarp.analysis.stats import read_stats
     from shrinkwarp.io import RunFileError
 
-    ranked = sorted(members, key=lambda s: (-s.samples, s.path.name))
+    ranked = sorted(members, key=lambda s: (s is not prefer, -s.samples, s.path.name))
     if len(ranked) == 1:
         return ranked[0]
-    seeds = {id(s): set(read_stats(s.path)["per_realisation"].get("lattice_seed", [])) for s in ranked}
-    taken, covered, overlapping = [ranked[0]], set(seeds[id(ranked[0])]), []
-    for s in ranked[1:]:
-        if seeds[id(s)] and not seeds[id(s)] & covered:
-            taken.append(s)
-            covered |= seeds[id(s)]
+    first = ranked[0]
+    taken, covered, left = [first], None, []
+    for s in ranked:
+        try:
+            stats = read_stats(s.path)
+        except RunFileError as exc:
+            if s is first:
+                raise InputError(str(exc)) from None
+            left.append(f"{s.path.name} (unreadable: {exc})")
+            continue
+        seeds = {int(x) for x in stats["per_realisation"].get("lattice_seed", [])}
+        if s is first:
+            covered = seeds
+        elif not seeds:
+            left.append(f"{s.path.name} (no lattice seeds: written by an older shrinkwarp)")
+        elif seeds & covered:
+            left.append(f"{s.path.name} (realisations also in another)")
+        elif not math.isclose(float(stats["attrs"]["step"]), float(read_stats(first.path)["attrs"]["step"])):
+            left.append(f"{s.path.name} (damage step {float(stats['attrs']['step']):g})")
         else:
-            overlapping.append(s.path.name)
-    largest = ranked[0]
-    left = f" ({', '.join(overlapping)} left out: realisations also in another)" if overlapping else ""
+            taken.append(s)
+            covered |= seeds
+    left_text = f"; left out: {', '.join(left)}" if left else ""
     if len(taken) == 1:
-        inv.notes.append(f"{largest.path.name}: used (K = {largest.samples}), the largest of {len(ranked)} statistics "
-                         f"files of one grid point{left}")
-        return largest
+        if left:
+            inv.notes.append(f"{first.path.name}: used (K = {first.samples}) for {point[0]} R = {point[1]:g}"
+                             + ("" if point[2] is None else f", adhesion {point[2]:g}") + left_text)
+        return first
     taken.sort(key=lambda s: int(s.params.get("first_sample", 0)))  # the jobs' order, as their run files pool
     # the name the jobs share (NAME_sNNNNN_stats.h5 from a sweep), the commonest where they differ
-    stems = [re.sub(r"_s\d{5}$", "", re.sub(r"_stats$", "", s.path.stem)) for s in taken]
+    stems = [re.sub(r"(_pooled)?(_s\d{5})?$", "", re.sub(r"_stats$", "", s.path.stem)) for s in taken]
     stem = max(stems, key=stems.count)
     target = out / "stats" / f"{stem}_pooled_stats.h5"
     target.parent.mkdir(parents=True, exist_ok=True)
     try:
         write_pooled_stats([s.path for s in taken], target)
     except RunFileError as exc:
-        inv.notes.append(f"{largest.path.name}: used (K = {largest.samples}), the largest of {len(ranked)} statistics "
-                         f"files of one grid point; they do not pool: {exc}")
-        return largest
+        inv.notes.append(f"{first.path.name}: used (K = {first.samples}); the statistics files of its grid point "
+                         f"do not pool: {exc}")
+        return first
     pooled = classify_h5(target, explicit=True)
     log(f"pooled {len(taken)} statistics files of {point[0]} R = {point[1]:g}"
         + ("" if point[2] is None else f", adhesion {point[2]:g}") + f" ({pooled.samples} realisations, no p(m)) "
-        f"into {target}{left}")
+        f"into {target}{left_text}")
+    if not math.isclose(float(read_stats(target)["attrs"]["step"]), step):
+        inv.notes.append(f"{target.name}: damage step {float(read_stats(target)['attrs']['step']):g}, not --step {step:g}")
     return pooled
 
 
@@ -608,7 +632,9 @@ def draw_fig10(ctx, fig):
         raise Skip("no simulation statistics")
     p = ctx.at(radius, ctx.args.adhesion)
     if not p.stats.get("distributions"):
-        raise Skip(f"{p.label}: its statistics hold no p(m) (analyze with --pm-damages)")
+        why = p.stats["attrs"].get("distributions_note")
+        raise Skip(f"{p.label}: its statistics hold no p(m) ("
+                   + (f"{why})" if why is not None else "analyze with --pm-damages)"))
     return fig10_mass_distributions(p.stats, fig), p.label
 
 
@@ -684,6 +710,8 @@ def comparison_table(ctx) -> str:
             err = float(h["bootstrap_power_law_tau_err"] if boot else h.get("power_law_tau_err", math.nan))
             tau = (f"{_pm(float(h['power_law_tau']), err)} at d = {float(h['damage']):.3f}, R = {radius:g}"
                    + ("" if boot else " (error of independent fragments)"))
+        elif "distributions_note" in stats["attrs"]:
+            tau = f"no p(m) at R = {radius:g}: its statistics were pooled from statistics files"
         else:
             tau = f"no power-law fit below d_c at R = {radius:g}"
     lines.append(f"| tau (p(m) below d_c) | {ref_a if ref_a is None else f'{ref_a:g}'} | {tau} | ~{PAPER['tau']:g} |")

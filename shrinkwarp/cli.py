@@ -155,8 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
         "p(m) does not pool: the pooled file has no distributions.",
     )
     pool.add_argument("stats_files", type=Path, nargs="+", metavar="STATS",
-                      help="statistics files written by `shrinkwarp analyze` (since 2026-12-24), in the order their "
-                      "rows are to go (the jobs' order: the same d_c bootstrap as analyze of the run files)")
+                      help="statistics files written by `shrinkwarp analyze` (since commit 3843f67 of 2026-12-24), in "
+                      "the order their rows are to go (the jobs' order: the same d_c bootstrap as analyze of the run "
+                      "files)")
     pool.add_argument("-o", "--output", type=Path, required=True, help="statistics file of the pooled ensemble")
 
     sw = sub.add_parser(

@@ -1,6 +1,7 @@
 """`shrinkwarp pool`: statistics files of jobs analysed apart give the statistics of all."""
 
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -49,13 +50,30 @@ def test_pooled_statistics_equal_the_analysis_of_all_run_files(jobs, tmp_path, c
     for key, value in a["per_realisation"].items():
         np.testing.assert_array_equal(b["per_realisation"][key], value, err_msg=key)
     assert np.isfinite(a["critical"]["d_c"]) and len(a["critical"]["boot_d_c"]) == 30
+    assert set(b["critical"]) == set(a["critical"])
     for key, value in a["critical"].items():
         np.testing.assert_array_equal(b["critical"][key], value, err_msg=key)
     params_a, params_b = json.loads(a["attrs"]["params_json"]), json.loads(b["attrs"]["params_json"])
     assert params_a == params_b
-    # the runs are named (cut to their names: they stayed where the jobs ran), and the pooled files
-    assert json.loads(b["attrs"]["sources_json"]) == [r.name for r in runs]
+    # the runs are recorded relative to the pooled file's folder (found from there, wherever the
+    # caller works), and the statistics files pooled by name
+    from shrinkwarp.analysis.stats import resolve_source
+
+    recorded = json.loads(b["attrs"]["sources_json"])
+    assert [resolve_source(out, x, b["attrs"]) for x in recorded] == [r.resolve() for r in runs]
+    assert not Path(recorded[0]).is_absolute()
     assert json.loads(b["attrs"]["pooled_from_json"]) == [s.name for s in stats]
+    # runs that are not here (they stayed where the jobs ran) are named, to be found beside the file
+    for run in runs:
+        run.rename(run.with_suffix(".away"))
+    try:
+        assert cli.main(["pool", *map(str, stats), "-o", str(tmp_path / "away_stats.h5")]) == 0
+    finally:
+        for run in runs:
+            run.with_suffix(".away").rename(run)
+    away = read_stats(tmp_path / "away_stats.h5")
+    assert json.loads(away["attrs"]["sources_json"]) == [r.name for r in runs]
+    assert resolve_source(tmp_path / "away_stats.h5", runs[0].name, away["attrs"]) == tmp_path / runs[0].name
     assert b["distributions"] == [] and b["attrs"]["distributions_note"] == NO_DISTRIBUTIONS
     assert a["distributions"]  # ... which analyze of the run files has
 
@@ -120,10 +138,43 @@ def test_make_figures_pools_the_statistics_of_a_point_without_run_files(jobs, tm
     text = log.getvalue()
     assert rc == 0, text
     # of the two copies of the first job's statistics, one is pooled and the other named as left out
-    assert "pooled 3 statistics files" in text and "point_s00000_stats.h5 left out" in text
+    assert "pooled 3 statistics files" in text and "left out: point_s00000_stats.h5 (realisations also in another)" in text
     pooled = read_stats(out / "stats" / "point_pooled_stats.h5")
     a = read_stats(together)
     np.testing.assert_array_equal(pooled["per_realisation"]["m_av"], a["per_realisation"]["m_av"])
     assert pooled["critical"]["d_c"] == a["critical"]["d_c"]
     assert (out / "fig05_average_mass.png").is_file()
     assert "Fig. 10: skipped" in text
+
+
+def test_make_figures_pools_the_runs_here_with_the_statistics_of_other_jobs(jobs, tmp_path):
+    """The run file of one job beside the statistics files of the others (analysed in earlier
+    leases): the point is all six realisations, those of the run analysed here first."""
+    import contextlib
+    import io
+    import runpy
+    import shutil
+
+    runs, stats, together = jobs
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    shutil.copy(runs[0], folder)
+    for s in stats[1:]:
+        shutil.copy(s, folder)
+    script = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
+    out, log = tmp_path / "figures", io.StringIO()
+    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        rc = runpy.run_path(str(script))["main"]([str(folder), "-o", str(out), "--only", "5,10", "--bootstrap", "30"])
+    text = log.getvalue()
+    assert rc == 0, text
+    assert "analysing 1 run file(s)" in text and "pooled 3 statistics files" in text
+    pooled = read_stats(out / "stats" / "point_pooled_stats.h5")
+    a = read_stats(together)
+    np.testing.assert_array_equal(pooled["per_realisation"]["lattice_seed"], a["per_realisation"]["lattice_seed"])
+    np.testing.assert_array_equal(pooled["curves"]["m_av"], a["curves"]["m_av"])
+    assert "pooled from statistics files" in text  # why Fig. 10 has no p(m) there
+    # analysed here with another bootstrap size than the jobs were: not pooled, and the note says why
+    log = io.StringIO()
+    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        rc = runpy.run_path(str(script))["main"]([str(folder), "-o", str(tmp_path / "other"), "--only", "5"])
+    assert rc == 0 and "do not pool" in log.getvalue() and "bootstrap resamples" in log.getvalue()

@@ -3,12 +3,15 @@
 The jobs of one sweep grid point can run on different machines, or on one GPU machine lent for
 less time than the whole grid point needs, whose run files are lost with it: each job is then
 analysed where it ran (``shrinkwarp analyze RUN``) and only its statistics file travels. Pooled
-here, the files give what ``analyze`` gives for all the run files together: the curves, their
-standard errors, the per-realisation rows and d_c with its bootstrap (the same resamples, since
-the rows are concatenated in the order given and drawn by the same generator), bit for bit.
-What that needs: every file holds each curve of ``CURVES`` per realisation (files written since
-2026-12-24), the same damage step and bootstrap size, the same system (parameters but the job's
-batch, ``JOB_PARAMS``) and no realisation twice (by lattice seed). The pooled damage grid is the
+here, the files give what ``analyze`` gives for all the run files together in /curves,
+/per_realisation and /critical: the curves, their standard errors, the per-realisation rows and
+d_c with its bootstrap, bit for bit (the same resamples: the rows are concatenated in the order
+given, which must be the order of the run files, i.e. of the jobs, and drawn by the generator of
+seed 0, analyze's). The root attributes differ where they describe the files (sources, the pooled
+statistics files). What pooling needs: every file holds each curve of ``CURVES`` per realisation
+(files written since commit 3843f67 of 2026-12-24), the same damage step and bootstrap size, the
+same system (parameters but the job's batch, ``JOB_PARAMS``) and no realisation twice (by lattice
+seed). The pooled damage grid is the
 shortest of the files' grids, which is the one of all realisations together (it runs to the
 smallest final damage of the ensemble).
 
@@ -30,7 +33,7 @@ from .. import __version__
 from ..io import RunFileError, atomic_h5, attr_text
 from .ensemble import CURVES, critical_from_rows, curve_statistics
 from .load import JOB_PARAMS
-from .stats import STATS_FORMAT, STATS_VERSION, read_stats, write_body
+from .stats import STATS_FORMAT, STATS_VERSION, read_stats, resolve_source, write_body
 
 __all__ = ["pool_stats", "write_pooled_stats", "NO_DISTRIBUTIONS"]
 
@@ -40,9 +43,13 @@ RECORDS = ("lattice_seed", "final_step", "final_damage", "final_strain", "stop_r
 
 
 def _system(stats) -> tuple:
+    from ..params import saved_params
+
+    mode = attr_text(stats["attrs"].get("source_mode", "simulation"))
     params = json.loads(attr_text(stats["attrs"].get("params_json", "{}")))
-    return attr_text(stats["attrs"].get("source_mode", "simulation")), {k: v for k, v in params.items()
-                                                                         if k not in JOB_PARAMS}
+    if mode == "simulation":
+        params = saved_params(params)  # fields a file predates, as its run had them (as load_runs does)
+    return mode, {k: v for k, v in params.items() if k not in JOB_PARAMS}
 
 
 def pool_stats(paths) -> dict:
@@ -75,8 +82,8 @@ def pool_stats(paths) -> dict:
                                f"{first_path}; analyze the runs again with one --bootstrap")
         missing = [n for n in (*CURVES, "lattice_seed") if n not in stats["per_realisation"]]
         if missing:
-            raise RunFileError(f"{path}: holds no per-realisation {', '.join(missing)} (written before 2026-12-24?); "
-                               "analyze its run files again to pool it")
+            raise RunFileError(f"{path}: holds no per-realisation {', '.join(missing)} (written before commit 3843f67 "
+                               "of 2026-12-24?); analyze its run files again to pool it")
         for seed in stats["per_realisation"]["lattice_seed"]:
             if int(seed) in seen:
                 raise RunFileError(f"{path}: the realisation of lattice seed {int(seed)} is also in {seen[int(seed)]}; "
@@ -103,23 +110,39 @@ def pool_stats(paths) -> dict:
 
 def write_pooled_stats(paths, output) -> dict:
     """Pool ``paths`` (``pool_stats``) and write the result atomically as a statistics file at
-    ``output``; returns what ``pool_stats`` returned. The run files it records are the inputs'
-    (each cut to its name: they stay where the jobs ran), in order."""
+    ``output``; returns what ``pool_stats`` returned. The run files it records are the inputs', in
+    order, relative to ``output``'s folder: where a run file is here (``resolve_source``), the path
+    to it, otherwise its name (the runs stayed where the jobs ran; copied beside the pooled file,
+    they are found)."""
     pooled = pool_stats(paths)
     files, output = pooled["files"], Path(output)
     first = files[0]["attrs"]
     params = json.loads(attr_text(first["params_json"]))
     params["samples"] = int(pooled["curves"].samples)
+    base = os.path.dirname(os.path.realpath(output))
+
+    def recorded(stats_path, attrs, source):
+        run = resolve_source(stats_path, source, attrs)
+        if run.is_file():
+            try:
+                return os.path.relpath(os.path.realpath(run), base)
+            except ValueError:  # no relative path between them (Windows drives)
+                pass
+        return os.path.basename(source)
+
+    sources_by_file = [[recorded(p, s["attrs"], x) for x in json.loads(attr_text(s["attrs"].get("sources_json", "[]")))]
+                       for p, s in zip(pooled["paths"], files)]
 
     def sources_of(stats):
-        return [os.path.basename(x) for x in json.loads(attr_text(stats["attrs"].get("sources_json", "[]")))]
+        return sources_by_file[next(k for k, f in enumerate(files) if f is stats)]
 
     def excluded_of(stats):
         # "RUNFILE:REALISATION" where the file pooled several runs, the realisation alone where one
         out = []
         for entry in json.loads(attr_text(stats["attrs"].get("excluded_json", "[]"))):
             path, sep, name = entry.rpartition(":")
-            out.append(f"{os.path.basename(path)}:{name}" if sep else f"{(sources_of(stats) or ['?'])[0]}:{entry}")
+            out.append(f"{os.path.basename(path)}:{name}" if sep
+                       else f"{os.path.basename((sources_of(stats) or ['?'])[0])}:{entry}")
         return out
 
     sources = [n for s in files for n in sources_of(s)]
@@ -127,6 +150,7 @@ def write_pooled_stats(paths, output) -> dict:
     with atomic_h5(output, STATS_FORMAT, STATS_VERSION) as f:
         f.attrs["source"] = sources[0] if sources else ""
         f.attrs["sources_json"] = json.dumps(sources)
+        f.attrs["sources_relative_to"] = "statistics folder"
         f.attrs["pooled_from_json"] = json.dumps([p.name for p in pooled["paths"]])
         f.attrs["source_mode"] = attr_text(first.get("source_mode", "simulation"))
         f.attrs["params_json"] = json.dumps(params, sort_keys=True)

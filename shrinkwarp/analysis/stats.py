@@ -11,8 +11,9 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                     (standard errors): <M_max>/M0, <M_max^2nd>/M0, <M_av> in mean cell masses,
                     <M_av>/M0, <number of fragments>
     /per_realisation/  m_max, m_av: (K, G) the curve of every realisation (for bootstraps);
-                       since 2026-12-24 also m_second, m_av_m0, n_fragments, so that the
-                       statistics of disjoint realisations pool exactly (``analysis.pool``);
+                       since commit 3843f67 (2026-12-24) also m_second, m_av_m0,
+                       n_fragments, so that the statistics of disjoint realisations pool
+                       exactly (``analysis.pool``);
                        lattice_seed: (K,) which realisation each row is (for pairing);
                        final_step, final_damage, final_strain, stop_reason: (K,) how each run
                        ended; strain: (K, G) the shrinkage at which each realisation reached
