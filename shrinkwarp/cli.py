@@ -185,8 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "--dry-run lists the names and the slice's time)")
     sw.add_argument("--throughput", action="append", default=None, metavar="RATE|FILE.json",
                     help="for the dry run's time estimate: cell-steps per second of one worker, a `shrinkwarp bench` "
-                         "JSON file (the mean of its two phases), or a `sweep --record` file (the cell-steps per "
-                         "second of solve time its jobs reached, per radius and device kind, for jobs of those; "
+                         "JSON file (its two phases, as many steps in each: the harmonic mean of their rates), or a "
+                         "`sweep --record` file (the cell-steps per second of solve time its jobs reached, per radius "
+                         "and device kind, for jobs of those; "
                          "low where slices shared a GPU); may be given several times, records taking precedence")
     sw.add_argument("--strain-estimate", default=None,
                     help="shrinkage at which a realisation stops, for the dry run's estimate (default 0.03; "
@@ -623,8 +624,10 @@ def _throughputs(texts, radius_of):
                     key = (_device_kind(r.get("device", "")), radius_of[r["job"]])
                     c, t = sums.get(key, (0.0, 0.0))
                     sums[key] = (c + cells, t + secs)
-            else:  # the solver's two phases; cracked_without_screen (--compare-screen) is not its step
-                rate = float(np.mean([data["phases"][k]["cell_steps_per_second"] for k in ("intact", "cracked")]))
+            else:  # the solver's two phases, as many steps in each (so the harmonic mean of the rates);
+                # cracked_without_screen (--compare-screen) is not its step
+                rates = [float(data["phases"][k]["cell_steps_per_second"]) for k in ("intact", "cracked")]
+                rate = 2.0 / sum(1.0 / r for r in rates)
         except (ValueError, KeyError, TypeError, AttributeError):
             raise ParameterError("throughput", "a number, or a `shrinkwarp bench` or `sweep --record` JSON file",
                                  text) from None

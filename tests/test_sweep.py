@@ -176,13 +176,14 @@ def test_dry_run_estimates_time(campaign, capsys):
     assert len(out) == 5 and out[-1].startswith("4 jobs, 4 to run") and "h of one worker" in out[-1]
     assert all("cell-steps" in line and "[to run]" in line for line in out[:4])
     assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", "fast"]) == 2
-    # a bench file: the mean of its two phases, not the comparison phase of --compare-screen
+    # a bench file: its two phases, as many steps in each (the harmonic mean of their rates), not
+    # the comparison phase of --compare-screen
     phases = {"intact": 3e6, "cracked": 1e6, "cracked_without_screen": 1e3}
     bench = campaign.parent / "bench.json"
     bench.write_text(json.dumps({"phases": {k: {"cell_steps_per_second": v} for k, v in phases.items()}}))
     capsys.readouterr()
     assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", str(bench)]) == 0
-    assert capsys.readouterr().out.strip().splitlines()[-1].endswith("(every R at 2e+06 cell-steps/s)")
+    assert capsys.readouterr().out.strip().splitlines()[-1].endswith("(every R at 1.5e+06 cell-steps/s)")
     # a job with a checkpoint (an interrupted piece of a campaign) is said to resume if the run would
     # resume it (load_checkpoint agrees), and otherwise that the job fails until it is removed
     job = expand_jobs(load_campaign(campaign), root=campaign.parent)[1]
