@@ -509,6 +509,13 @@ def _read_pattern(point: Point):
     path = _source_run(point)
     if path is None:
         raise Skip(f"{point.label}: no run file (patterns need the lattice and break log)")
+    import h5py
+
+    from shrinkwarp.lean import is_lean
+
+    with h5py.File(path, "r") as f:
+        if is_lean(f.attrs):
+            raise Skip(f"{point.label}: its run file is lean (no states: patterns need the full run file)")
     return read_pattern(path, 0)
 
 

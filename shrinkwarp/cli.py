@@ -160,6 +160,16 @@ def build_parser() -> argparse.ArgumentParser:
                       "files)")
     pool.add_argument("-o", "--output", type=Path, required=True, help="statistics file of the pooled ensemble")
 
+    lean = sub.add_parser(
+        "lean",
+        help="a run file's break logs without its lattices and states (small: to bring back from a GPU machine)",
+        description="Writes the lean run file of RUN: root and realisation attributes, break logs (beam int32, "
+        "strain float32) and a fingerprint of each lattice, which `analyze` rebuilds from its seed and checks. "
+        "About a twentieth of the run file; `analyze` gives the same statistics from it.",
+    )
+    lean.add_argument("run_file", type=Path, metavar="RUN", help="a run file of `shrinkwarp run` or `percolate`")
+    lean.add_argument("-o", "--output", type=Path, default=None, help="lean run file (default: RUN_lean.h5)")
+
     sw = sub.add_parser(
         "sweep",
         help="run a campaign (grid of parameters x realisation batches) on a dask.distributed cluster",
@@ -379,6 +389,19 @@ def _cmd_analyze(args) -> int:
 
         for png in plot_analysis(analysis, output.with_suffix("")):
             print(f"wrote {png}")
+    return 0
+
+
+def _cmd_lean(args) -> int:
+    from .lean import write_lean
+
+    output = args.output or args.run_file.with_name(args.run_file.stem + "_lean.h5")
+    if output.resolve() == args.run_file.resolve():
+        raise ParameterError("output", "a file other than the run file", str(output))
+    _check_output(output, derived=True)
+    write_lean(args.run_file, output)
+    size, full = output.stat().st_size, args.run_file.stat().st_size
+    print(f"wrote {output}: {size / 1e6:.2f} MB, {size / full:.1%} of {args.run_file.name}")
     return 0
 
 
@@ -674,6 +697,8 @@ def main(argv=None) -> int:
             return _cmd_analyze(args)
         if args.command == "pool":
             return _cmd_pool(args)
+        if args.command == "lean":
+            return _cmd_lean(args)
         if args.command == "collapse":
             return _cmd_collapse(args)
         if args.command == "sweep":

@@ -21,7 +21,9 @@ Layout (format ``shrinkwarp.run``, version 1)::
         final/             displacement (N, 2), rotation (N,), intact (N_B,)
 
 A file is written under a temporary name and renamed when complete, so a crash never leaves a
-file that looks finished; ``complete`` is set last as a second guard.
+file that looks finished; ``complete`` is set last as a second guard. A lean run file
+(``shrinkwarp.lean``, root attribute ``lean``) has the same layout without lattice/, snapshots/
+and final/, and a fingerprint of each lattice among its realisation's attributes.
 """
 
 from __future__ import annotations

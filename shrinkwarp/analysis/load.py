@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..io import RunFileError, open_run
+from ..lean import is_lean, load_lattice_arrays
 from ..params import saved_params
 from .fragments import FragmentHistory, fragment_history
 
@@ -70,17 +71,21 @@ def load_run(path) -> RunData:
             params = saved_params(params)  # fields the file predates, as its run had them
         if "realisations" not in f or len(f["realisations"]) == 0:
             raise RunFileError(f"{path}: the file holds no realisations")
+        lean = is_lean(attrs)  # a lean run file (shrinkwarp.lean): break logs, lattices by seed
         histories, realisations, excluded = [], [], []
         for name in sorted(f["realisations"]):
             g = f["realisations"][name]
             if g.attrs.get("stop_reason") == "diverged":
                 excluded.append(name)
                 continue
-            for sub in ("lattice", "breaks"):
+            for sub in ("breaks",) if lean else ("lattice", "breaks"):
                 if sub not in g:
                     raise RunFileError(f"{path}: {g.name}/{sub} is missing (truncated or foreign file)")
-            beam_cells = _read(g["lattice"], "beam_cells", path)
-            cell_area = _read(g["lattice"], "cell_area", path)
+            if lean:  # the lattice rebuilt from its seed, checked against the file's fingerprint
+                beam_cells, cell_area = load_lattice_arrays(path, attrs, g)
+            else:
+                beam_cells = _read(g["lattice"], "beam_cells", path)
+                cell_area = _read(g["lattice"], "cell_area", path)
             order = _read(g["breaks"], "beam", path)
             # the shrinkage of each break (NaN in percolation files; older files may lack it)
             strain = g["breaks"]["strain"][()] if "strain" in g["breaks"] else None
