@@ -1,0 +1,72 @@
+"""scripts/campaign_slice.sh: a slice of a campaign, and what leaves the machine, on the CPU."""
+
+import os
+import subprocess
+import sys
+import tarfile
+from pathlib import Path
+
+import numpy as np
+
+from shrinkwarp import cli
+from shrinkwarp.analysis.stats import read_stats
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "campaign_slice.sh"
+CAMPAIGN = """
+[campaign]
+name = "tiny"
+output_dir = "out"
+samples = 4
+samples_per_job = 2
+
+[base]
+device = "cpu"
+radius = 5
+rate = 1e-3
+d_max = 0.4
+
+[grid]
+adhesion = [0.08, 5.0]
+"""
+
+
+def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
+    campaign = tmp_path / "tiny.toml"
+    campaign.write_text(CAMPAIGN)
+    out = tmp_path / "back"
+    env = {**os.environ, "PYTHON": sys.executable}
+    done = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(out)], env=env,
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "2 new lean file(s)" in done.stdout and "figures: exit 0" in done.stdout
+    # what comes back: the two jobs' statistics, the pooled point, and the lean runs in parts
+    with tarfile.open(out / "campaign.tgz") as tar:
+        names = tar.getnames()
+        tar.extractall(tmp_path / "unpacked", filter="data")
+    assert {"jobs/tiny_adhesion0.08_s00000_stats.h5", "jobs/tiny_adhesion0.08_s00002_stats.h5"} <= set(names)
+    assert any(n.startswith("figures/stats/") and n.endswith("_stats.h5") for n in names)
+    parts = sorted(out.glob("lean.tar.part.*"))
+    assert parts
+    lean = tmp_path / "lean.tar"
+    lean.write_bytes(b"".join(p.read_bytes() for p in parts))
+    with tarfile.open(lean) as tar:
+        tar.extractall(tmp_path / "unpacked", filter="data")
+    # the lean runs of the two jobs, analysed together here, give the statistics the machine made
+    # from the run files (figures/stats), p(m) included
+    leans = sorted((tmp_path / "unpacked" / "lean").glob("*.h5"))
+    assert [p.name for p in leans] == ["tiny_adhesion0.08_s00000.h5", "tiny_adhesion0.08_s00002.h5"]
+    here = tmp_path / "here_stats.h5"
+    assert cli.main(["analyze", *map(str, leans), "-o", str(here), "--no-plot"]) == 0
+    there = read_stats(next((tmp_path / "unpacked" / "figures" / "stats").glob("*_stats.h5")))
+    mine = read_stats(here)
+    np.testing.assert_array_equal(mine["per_realisation"]["m_av"], there["per_realisation"]["m_av"])
+    np.testing.assert_array_equal(mine["critical"]["boot_d_c"], there["critical"]["boot_d_c"])
+    assert len(mine["distributions"]) == len(there["distributions"]) > 0
+    # run again: nothing left to run, nothing new to pack; the 5.0 jobs were not in the slice
+    again = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(tmp_path / "b2")],
+                           env=env, capture_output=True, text=True, cwd=tmp_path)
+    assert again.returncode == 0 and "0 new lean file(s)" in again.stdout
+    assert not list((tmp_path / "b2").glob("lean.tar.part.*"))
+    assert not list((tmp_path / "out").glob("tiny_adhesion5_*.h5"))
+    bad = subprocess.run(["bash", str(SCRIPT), str(campaign)], env=env, capture_output=True, text=True)
+    assert bad.returncode == 2 and "usage" in bad.stderr
