@@ -63,6 +63,7 @@ class FileInfo:
     params: dict
     samples: int
     sources: frozenset = frozenset()  # stats: the run files it was made from
+    lean: bool = False  # a lean run file (shrinkwarp.lean: no states, lattices rebuilt from seeds)
 
     @property
     def system(self) -> str:
@@ -97,6 +98,7 @@ def classify_h5(path: Path, *, explicit: bool) -> FileInfo | None:
             complete = bool(f.attrs.get("complete", False))
             params_json = attr_text(f.attrs.get("params_json", "{}"))
             mode = attr_text(f.attrs.get("mode" if fmt == "shrinkwarp.run" else "source_mode", "simulation"))
+            lean = bool(f.attrs.get("lean", False))
             if fmt == "shrinkwarp.run":
                 samples = len(f["realisations"]) if "realisations" in f else 0
                 sources = frozenset()
@@ -127,7 +129,8 @@ def classify_h5(path: Path, *, explicit: bool) -> FileInfo | None:
 
         params = saved_params(params)  # fields the file predates, as its run had them
     kind = "run" if fmt == "shrinkwarp.run" else "stats"
-    return FileInfo(path=path.resolve(), kind=kind, mode=mode, params=params, samples=samples, sources=sources)
+    return FileInfo(path=path.resolve(), kind=kind, mode=mode, params=params, samples=samples, sources=sources,
+                    lean=lean)
 
 
 def classify_json(path: Path, *, explicit: bool):
@@ -268,6 +271,14 @@ def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_da
         shared.setdefault("params", params)
     points = {}
     for system, group in systems.items():
+        # a job's lean file beside its full run file (``shrinkwarp lean RUN`` writes RUN_lean.h5
+        # there): the full one counts, once
+        full_jobs = {(int(r.params.get("first_sample", 0)), r.samples) for r in group["run"] if not r.lean}
+        twins = [r for r in group["run"] if r.lean and (int(r.params.get("first_sample", 0)), r.samples) in full_jobs]
+        if twins:
+            inv.notes.append("left out the lean run file(s) " + ", ".join(r.path.name for r in twins)
+                             + ": the full run files of the same jobs are here")
+            group["run"] = [r for r in group["run"] if r not in twins]
         runs = sorted(group["run"], key=lambda r: int(r.params.get("first_sample", 0)))
         # matched by file name, so that a campaign folder copied elsewhere keeps its statistics
         run_names = {r.path.name for r in runs}
@@ -492,8 +503,17 @@ class Context:
 
 
 def _source_run(point: Point):
-    """A run file of the point: its own, or the statistics' source if that still exists."""
+    """A run file of the point: its own (a full one where it has one), or the statistics' source
+    if that still exists."""
     if point.runs:
+        import h5py
+
+        from shrinkwarp.lean import is_lean
+
+        for run in point.runs:
+            with h5py.File(run, "r") as f:
+                if not is_lean(f.attrs):
+                    return run
         return point.runs[0]
     from shrinkwarp.analysis.stats import resolve_source
     from shrinkwarp.io import attr_text

@@ -162,10 +162,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     lean = sub.add_parser(
         "lean",
-        help="a run file's break logs without its lattices and states (small: to bring back from a GPU machine)",
+        help="a run file's break logs and cell areas without its lattices and states (to bring back from a GPU)",
         description="Writes the lean run file of RUN: root and realisation attributes, break logs (beam int32, "
-        "strain float32) and a fingerprint of each lattice, which `analyze` rebuilds from its seed and checks. "
-        "About a twentieth of the run file; `analyze` gives the same statistics from it.",
+        "strain float32), cell areas and a fingerprint of each cell graph, which `analyze` rebuilds from the "
+        "lattice seed and checks. 6 % of the run file at R = 30, less at larger R; `analyze` gives the same "
+        "statistics from it.",
     )
     lean.add_argument("run_file", type=Path, metavar="RUN", help="a run file of `shrinkwarp run` or `percolate`")
     lean.add_argument("-o", "--output", type=Path, default=None, help="lean run file (default: RUN_lean.h5)")

@@ -22,8 +22,9 @@ Layout (format ``shrinkwarp.run``, version 1)::
 
 A file is written under a temporary name and renamed when complete, so a crash never leaves a
 file that looks finished; ``complete`` is set last as a second guard. A lean run file
-(``shrinkwarp.lean``, root attribute ``lean``) has the same layout without lattice/, snapshots/
-and final/, and a fingerprint of each lattice among its realisation's attributes.
+(``shrinkwarp.lean``, root attribute ``lean``) has the same layout without snapshots/ and final/,
+with lattice/ holding cell_area alone, breaks/ without time and value (beam as int32, strain as
+float32), and a fingerprint of each cell graph among its realisation's attributes.
 """
 
 from __future__ import annotations

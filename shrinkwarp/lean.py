@@ -1,20 +1,23 @@
-"""Lean run files: a run's break logs without its lattices and states.
+"""Lean run files: a run's break logs and cell areas without its lattices' geometry and states.
 
 A run file holds every realisation's lattice, break log, snapshots and final state: about 0.9 MB
 per realisation at R = 30 and 11 MB at R = 120, so the run files of a GPU machine's jobs stay
-there and are lost with it. What the analysis needs of a realisation is its lattice, a
-deterministic function of the run's radius, delta and the realisation's lattice seed, and its
-break order (and the shrinkage of each break, for the strain records). A lean file keeps the
-root attributes, each realisation's attributes and its breaks (beam as int32, strain as float32,
-the precision the statistics keep), and a fingerprint of its lattice: the number of cells and
-beams, a SHA-256 of ``beam_cells`` and the sum of ``cell_area``. ``load_lattice_arrays`` rebuilds
-the lattice from the seed when the file is read and checks it against the fingerprint: the same
-topology bit for bit, the same total area to 1e-12 (a lattice built by another NumPy or SciPy
-may differ in the last bits of its areas; then the masses do too, and the statistics agree to
-that precision instead of bit for bit).
+there and are lost with it. What the analysis needs of a realisation is the cell graph of its
+lattice (``beam_cells``), its cell areas (the masses), its break order and the shrinkage of each
+break (for the strain records). A lean file keeps the root attributes, each realisation's
+attributes, its breaks (beam as int32, step, strain as float32, the precision the statistics
+keep, and mode; not time and value), its ``cell_area`` (float64, as in the run file) and a
+fingerprint of its cell graph: the numbers of cells and beams and a SHA-256 of ``beam_cells``.
+``load_lattice_arrays`` rebuilds the lattice from the run's radius and delta and the
+realisation's lattice seed, takes its ``beam_cells`` if their hash is the recorded one, and the
+file's areas: so the statistics of a lean file are those of its run file, bit for bit, wherever
+the rebuilt cell graph is the run's (a NumPy or SciPy whose Voronoi construction rounds
+differently may shift vertices, which the stored areas make harmless, or change the graph,
+which the hash refuses).
 
-The pictures that need snapshots or final states (the patterns of ``analyze`` and of Figs. 3 and
-4) are not drawn from a lean file.
+The pictures that need snapshots or final states (Figs. 3 and 4) are not drawn from a lean file;
+the pattern picture of ``analyze`` is drawn on the rebuilt lattice's polygons. A lean file put
+at a job's path counts as the finished job for ``shrinkwarp sweep`` (its results are there).
 """
 
 from __future__ import annotations
@@ -30,15 +33,13 @@ from .io import FORMAT, FORMAT_VERSION, RunFileError, atomic_h5, attr_text, open
 __all__ = ["LEAN_ATTR", "write_lean", "is_lean", "lattice_fingerprint", "load_lattice_arrays"]
 
 LEAN_ATTR = "lean"  # root attribute of a lean file (True)
-AREA_RTOL = 1e-12
 
 
-def lattice_fingerprint(beam_cells, cell_area) -> dict:
-    """Attributes that identify a realisation's lattice: sizes, topology hash, total area."""
+def lattice_fingerprint(beam_cells, num_cells: int) -> dict:
+    """Attributes that identify a realisation's cell graph: its sizes and a hash of beam_cells."""
     cells = np.ascontiguousarray(np.asarray(beam_cells, dtype=np.int64))
-    return {"lattice_num_cells": int(len(cell_area)), "lattice_num_beams": int(len(cells)),
-            "lattice_topology_sha256": hashlib.sha256(cells.tobytes()).hexdigest(),
-            "lattice_area_sum": float(np.sum(np.asarray(cell_area, dtype=np.float64)))}
+    return {"lattice_num_cells": int(num_cells), "lattice_num_beams": len(cells),
+            "lattice_topology_sha256": hashlib.sha256(cells.tobytes()).hexdigest()}
 
 
 def is_lean(attrs) -> bool:
@@ -64,9 +65,13 @@ def write_lean(src, dst) -> Path:
                     h.attrs[key] = value
                 if "lattice" not in g or "breaks" not in g:
                     raise RunFileError(f"{src}: {g.name} has no lattice or breaks (truncated or foreign file)")
-                for key, value in lattice_fingerprint(g["lattice"]["beam_cells"][()], g["lattice"]["cell_area"][()]).items():
+                area = g["lattice"]["cell_area"][()]
+                for key, value in lattice_fingerprint(g["lattice"]["beam_cells"][()], len(area)).items():
                     h.attrs[key] = value
+                h.create_group("lattice").create_dataset("cell_area", data=area, compression="gzip")
                 b, c = g["breaks"], h.create_group("breaks")
+                if "beam" in b and b["beam"].size and int(b["beam"][()].max()) > np.iinfo(np.int32).max:
+                    raise RunFileError(f"{src}: {g.name} has beam indices beyond int32")
                 kinds = {"beam": np.int32, "step": np.int64, "strain": np.float32, "mode": np.int8}
                 for key, dtype in kinds.items():
                     if key in b:
@@ -77,22 +82,23 @@ def write_lean(src, dst) -> Path:
 
 
 def load_lattice_arrays(path, root_attrs: dict, group) -> tuple[np.ndarray, np.ndarray]:
-    """``beam_cells`` and ``cell_area`` of a lean file's realisation ``group``: its lattice rebuilt
-    from the run's radius and delta and its lattice seed, checked against its fingerprint."""
+    """``beam_cells`` and ``cell_area`` of a lean file's realisation ``group``: the cell graph of
+    its lattice rebuilt from the run's radius and delta and its lattice seed, checked against the
+    fingerprint, and the file's cell areas."""
     from .lattice import build_lattice
 
     params = json.loads(attr_text(root_attrs.get("params_json", "{}")))
     a = group.attrs
-    if "lattice_seed" not in a or "lattice_topology_sha256" not in a:
-        raise RunFileError(f"{path}: {group.name} records no lattice seed or fingerprint (not a lean file?)")
+    if "lattice_seed" not in a or "lattice_topology_sha256" not in a or "lattice" not in group:
+        raise RunFileError(f"{path}: {group.name} records no lattice seed, fingerprint or cell areas (not a lean file?)")
+    cell_area = group["lattice"]["cell_area"][()]
     lattice = build_lattice(float(params["radius"]), delta=float(params.get("delta", 1.0)), seed=int(a["lattice_seed"]))
-    beam_cells, cell_area = np.asarray(lattice.beam_cells), np.asarray(lattice.cell_area)
-    found = lattice_fingerprint(beam_cells, cell_area)
-    same = (found["lattice_num_cells"] == int(a["lattice_num_cells"])
+    beam_cells = np.asarray(lattice.beam_cells)
+    found = lattice_fingerprint(beam_cells, len(lattice.cell_area))
+    same = (found["lattice_num_cells"] == int(a["lattice_num_cells"]) == len(cell_area)
             and found["lattice_num_beams"] == int(a["lattice_num_beams"])
-            and found["lattice_topology_sha256"] == attr_text(a["lattice_topology_sha256"])
-            and abs(found["lattice_area_sum"] - float(a["lattice_area_sum"])) <= AREA_RTOL * abs(float(a["lattice_area_sum"])))
+            and found["lattice_topology_sha256"] == attr_text(a["lattice_topology_sha256"]))
     if not same:
-        raise RunFileError(f"{path}: {group.name}: the lattice rebuilt here from seed {int(a['lattice_seed'])} is not the "
-                           "one the run had (another shrinkwarp, NumPy or SciPy?); analyse the full run file")
+        raise RunFileError(f"{path}: {group.name}: the lattice rebuilt here from seed {int(a['lattice_seed'])} has "
+                           "not the cell graph the run had (another NumPy or SciPy?); analyse the full run file")
     return beam_cells, cell_area

@@ -17,19 +17,26 @@ RUN = ["--radius", "5", "--rate", "1e-3", "--d-max", "0.45", "--seed", "4", "--q
 ANALYZE = ["--step", "0.002", "--bootstrap", "30"]
 
 
-def _same_statistics(a, b):
+def _equal(a, b, what):
+    np.testing.assert_array_equal(b, a, err_msg=what)
+    assert np.asarray(a).dtype == np.asarray(b).dtype, what
+
+
+def _same_statistics(a, b, *, fitted=True):
     for group in ("curves", "per_realisation"):
         assert set(a[group]) == set(b[group]), group
         for key, value in a[group].items():
-            np.testing.assert_array_equal(b[group][key], value, err_msg=f"{group}/{key}")
+            _equal(value, b[group][key], f"{group}/{key}")
     assert set(a["critical"]) == set(b["critical"])
     for key, value in a["critical"].items():
-        np.testing.assert_array_equal(b["critical"][key], value, err_msg=key)
+        _equal(value, b["critical"][key], key)
     assert len(a["distributions"]) == len(b["distributions"]) > 0
     for da, db in zip(a["distributions"], b["distributions"]):
         assert set(da) == set(db)
         for key, value in da.items():
-            np.testing.assert_array_equal(db[key], value, err_msg=key)
+            _equal(value, db[key], key)
+    # the fits and their bootstrap are compared too, not only histograms
+    assert not fitted or any("power_law_tau" in d and "bootstrap_power_law_tau_err" in d for d in a["distributions"])
 
 
 @pytest.fixture(scope="module")
@@ -47,19 +54,44 @@ def test_lean_run_gives_the_statistics_of_the_run_file(runs, tmp_path, capsys):
     for run, path in zip(runs, lean):
         assert cli.main(["lean", str(run), "-o", str(path)]) == 0
         assert "wrote" in capsys.readouterr().out
-        assert path.stat().st_size < 0.3 * run.stat().st_size
+        assert path.stat().st_size < 0.4 * run.stat().st_size
         with h5py.File(path) as f:
             g = f["realisations"][sorted(f["realisations"])[0]]
-            assert "lattice" not in g and "snapshots" not in g and "final" not in g
+            assert list(g["lattice"]) == ["cell_area"] and "snapshots" not in g and "final" not in g
             assert g["breaks"]["beam"].dtype == np.int32 and f.attrs["lean"]
-    # one job, with its pictures (the pattern from the lattice rebuilt from its seed), and two pooled
-    for sources, name in (([runs[0]], "one"), (runs, "both")):
+    # one job, two pooled (with the pictures: the pattern drawn on the lattice rebuilt from its
+    # seed), and a lean file pooled with a full one
+    for sources, name in (([runs[0]], "one"), (runs, "both"), ([runs[0], lean[1]], "mixed")):
         full, slim = tmp_path / f"{name}_full_stats.h5", tmp_path / f"{name}_lean_stats.h5"
-        assert cli.main(["analyze", *map(str, sources), "-o", str(full), *ANALYZE, "--no-plot"]) == 0
-        leans = [lean[runs.index(r)] for r in sources]
+        assert cli.main(["analyze", *map(str, runs[: len(sources)]), "-o", str(full), *ANALYZE, "--no-plot"]) == 0
+        leans = [lean[runs.index(r)] if r in runs else r for r in sources]
         assert cli.main(["analyze", *map(str, leans), "-o", str(slim), *ANALYZE]) == 0
-        _same_statistics(read_stats(full), read_stats(slim))
+        _same_statistics(read_stats(full), read_stats(slim), fitted=name != "one")
     assert (tmp_path / "both_lean_stats_pattern.png").stat().st_size > 10_000
+
+
+def test_rebuilt_vertices_that_differ_do_not_change_the_masses(runs, tmp_path, monkeypatch):
+    """A lattice rebuilt by another NumPy or SciPy may place its vertices otherwise in the last
+    bits, and so its areas: the lean file's own areas keep the statistics those of the run."""
+    import shrinkwarp.lattice as lattice_module
+
+    lean = tmp_path / "lean.h5"
+    assert cli.main(["lean", str(runs[1]), "-o", str(lean)]) == 0
+    build = lattice_module.build_lattice
+
+    def shifted(*args, **kwargs):
+        lat = build(*args, **kwargs)
+        area = np.array(lat.cell_area, dtype=float)
+        area[10:12] += (0.05, -0.05)  # area moved between two cells: the same total
+        object.__setattr__(lat, "cell_area", area)  # a frozen dataclass
+        return lat
+
+    monkeypatch.setattr(lattice_module, "build_lattice", shifted)
+    assert not np.array_equal(shifted(5.0, delta=1.0, seed=1).cell_area, build(5.0, delta=1.0, seed=1).cell_area)
+    a, b = tmp_path / "a_stats.h5", tmp_path / "b_stats.h5"
+    assert cli.main(["analyze", str(runs[1]), "-o", str(a), *ANALYZE, "--no-plot"]) == 0
+    assert cli.main(["analyze", str(lean), "-o", str(b), *ANALYZE, "--no-plot"]) == 0
+    _same_statistics(read_stats(a), read_stats(b), fitted=False)
 
 
 def test_percolation_lean_file(tmp_path):
@@ -75,18 +107,19 @@ def test_percolation_lean_file(tmp_path):
 def test_a_lattice_that_is_not_the_runs_is_refused(runs, tmp_path, capsys):
     lean = tmp_path / "lean.h5"
     assert cli.main(["lean", str(runs[0]), "-o", str(lean)]) == 0
-    for key, value in (("lattice_topology_sha256", "0" * 64), ("lattice_area_sum", 1.0), ("lattice_seed", 12345)):
+    for key, value in (("lattice_topology_sha256", "0" * 64), ("lattice_num_cells", 7), ("lattice_seed", 12345)):
         bad = tmp_path / f"bad_{key}.h5"
         bad.write_bytes(lean.read_bytes())
         with h5py.File(bad, "r+") as f:
             f["realisations/00001"].attrs[key] = value
         capsys.readouterr()
         assert cli.main(["analyze", str(bad), "-o", str(tmp_path / "x_stats.h5"), "--no-plot"]) == 2
-        assert "is not the one the run had" in capsys.readouterr().err, key
+        assert "has not the cell graph the run had" in capsys.readouterr().err, key
     # a lean file of a lean file, or over its own run file: refused
     assert cli.main(["lean", str(lean), "-o", str(tmp_path / "again.h5")]) == 2
     assert "already a lean run file" in capsys.readouterr().err
     assert cli.main(["lean", str(runs[0]), "-o", str(runs[0])]) == 2
+    assert "a file other than the run file" in capsys.readouterr().err
 
 
 def test_make_figures_skips_patterns_of_a_lean_run(runs, tmp_path):
@@ -102,7 +135,28 @@ def test_make_figures_skips_patterns_of_a_lean_run(runs, tmp_path):
     text = log.getvalue()
     assert rc == 0, text
     assert "analysing 2 run file(s)" in text and "Fig. 10: wrote" in text
-    assert "Fig. 3: skipped" in text and "is lean" in text
+    assert "Fig. 3: skipped" in text and "Fig. 4: skipped" in text and "is lean" in text
     stats = read_stats(next((tmp_path / "figs" / "stats").glob("*_stats.h5")))
     assert stats["attrs"]["samples"] == 5
     assert [Path(x).name for x in json.loads(stats["attrs"]["sources_json"])] == [r.name for r in runs]
+
+
+def test_make_figures_counts_a_job_once_beside_its_lean_file(runs, tmp_path):
+    """``shrinkwarp lean RUN`` writes RUN_lean.h5 beside the run file: the full file counts, once,
+    and draws the patterns."""
+    import shutil
+
+    folder = tmp_path / "both"
+    folder.mkdir()
+    for run in runs:
+        shutil.copy(run, folder)
+    assert cli.main(["lean", str(folder / runs[0].name)]) == 0  # -> job_s00000_lean.h5
+    script = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
+    log = io.StringIO()
+    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        rc = runpy.run_path(str(script))["main"]([str(folder), "-o", str(tmp_path / "figs"), "--only", "3,5",
+                                                  "--bootstrap", "30"])
+    text = log.getvalue()
+    assert rc == 0, text
+    assert "left out the lean run file(s) job_s00000_lean.h5" in text and "analysing 2 run file(s)" in text
+    assert "Fig. 3: wrote" in text
