@@ -9,10 +9,12 @@
 # finished job's statistics file (`shrinkwarp analyze RUN -o jobs/RUN_stats.h5`) and lean run file
 # (`shrinkwarp lean`: its break logs, a few percent of the run file) are made next to the
 # campaign's output folder, and `scripts/make_figures.py` pools the grid points whose run files are
-# here. OUT_DIR receives campaign.tgz (jobs/, figures/ with the pooled statistics, the sweep record
-# and the logs) and lean.tar.part.NN (the lean files made by this call, in parts of at most 15 MB;
-# `cat lean.tar.part.* | tar x` restores them). The run files themselves stay. PYTHON names the
-# interpreter (default python3). Exit status: that of the sweep (124 when LIMIT_S cut it off).
+# here. OUT_DIR receives jobs.tgz (jobs/, the sweep record and the logs) and lean.tar.part.NN (the
+# lean files made by this call, in parts of at most 15 MB; `cat lean.tar.part.* | tar x` restores
+# them), both before the figures, then figures.tgz (figures/ with the pooled statistics; the
+# figures stop after FIGURES_LIMIT_S seconds, default 150). The run files themselves stay. PYTHON
+# names the interpreter (default python3). Exit status: that of the sweep (124 when LIMIT_S cut it
+# off).
 set -u
 if [ $# -ne 4 ]; then
   echo "usage: bash scripts/campaign_slice.sh CAMPAIGN.toml PATTERNS LIMIT_S OUT_DIR" >&2
@@ -47,11 +49,13 @@ for run in "$folder"/*.h5; do
   fi
 done
 echo "job statistics and lean files: $(( $(date +%s) - t0 )) s, ${#made[@]} new lean file(s)" | tee -a "$log"
-"$python" "$root/scripts/make_figures.py" "$campaign" -o "$folder/figures" >> "$log" 2>&1
-echo "figures: exit $? after $(( $(date +%s) - t0 )) s" | tee -a "$log"
-tar czf "$out/campaign.tgz" -C "$folder" jobs figures "record_$stamp.json" "sweep_$stamp.log" \
-  "slice_$stamp.log" 2>/dev/null
+# packed before the figures, which may take long: a machine taken back meanwhile loses only them
+tar czf "$out/jobs.tgz" -C "$folder" jobs "record_$stamp.json" "sweep_$stamp.log" "slice_$stamp.log" 2>/dev/null
 if [ ${#made[@]} -gt 0 ]; then
   (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tar.part."
 fi
+timeout "${FIGURES_LIMIT_S:-150}" "$python" "$root/scripts/make_figures.py" "$campaign" -o "$folder/figures" \
+  >> "$log" 2>&1
+echo "figures: exit $? after $(( $(date +%s) - t0 )) s" | tee -a "$log"
+tar czf "$out/figures.tgz" -C "$folder" figures "slice_$stamp.log" 2>/dev/null
 exit $status

@@ -40,9 +40,11 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
     assert done.returncode == 0, done.stdout + done.stderr
     assert "2 new lean file(s)" in done.stdout and "figures: exit 0" in done.stdout
     # what comes back: the two jobs' statistics, the pooled point, and the lean runs in parts
-    with tarfile.open(out / "campaign.tgz") as tar:
-        names = tar.getnames()
-        tar.extractall(tmp_path / "unpacked", filter="data")
+    names = []
+    for packed in ("jobs.tgz", "figures.tgz"):
+        with tarfile.open(out / packed) as tar:
+            names += tar.getnames()
+            tar.extractall(tmp_path / "unpacked", filter="data")
     assert {"jobs/tiny_adhesion0.08_s00000_stats.h5", "jobs/tiny_adhesion0.08_s00002_stats.h5"} <= set(names)
     assert any(n.startswith("figures/stats/") and n.endswith("_stats.h5") for n in names)
     parts = sorted(out.glob("lean.tar.part.*"))
