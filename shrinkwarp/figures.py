@@ -323,8 +323,8 @@ def read_pattern(path, realisation: int = 0) -> Pattern:
 
     with open_run(path) as f:
         if f.attrs.get("lean", False):
-            raise RunFileError(f"{path}: a lean run file (shrinkwarp.lean: no lattices or states); patterns need "
-                               "the full run file")
+            raise RunFileError(f"{path}: a lean run file (shrinkwarp.lean: no cell geometry or states); patterns "
+                               "need the full run file")
         names = sorted(f.get("realisations", {}))
         if not 0 <= realisation < len(names):
             raise RunFileError(f"{path}: has {len(names)} realisations, not realisation {realisation}")
