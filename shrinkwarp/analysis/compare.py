@@ -22,7 +22,7 @@ Which realisations a file holds is known from the lattice seed of each row (reco
 the run's seed, first_sample and samples). When every realisation of one file is among the
 other's (8 realisations run on the CPU against the 20 of a GPU reference, say), both are compared
 on those common realisations, paired: the curves and d_c of each side are then recomputed from
-those rows (``<M_max^2nd>`` is not stored per realisation and drops out).
+those rows (``<M_max^2nd>``, stored per realisation only since commit 3843f67, drops out).
 """
 
 from __future__ import annotations
@@ -193,7 +193,7 @@ def compare_stats(path_a, path_b, *, n_resamples: int = 1999) -> dict:
     out = {"points": n, "paired": paired, "realisations": (len(rows[0]),) * 2 if paired else sizes}
     for name in CURVES:
         if name not in a["curves"] or name not in b["curves"]:
-            continue  # <M_max^2nd> of a subset of realisations: not stored per realisation
+            continue  # <M_max^2nd> of a subset of realisations: only m_max and m_av are recomputed
         ya, yb = a["curves"][name][:n], b["curves"][name][:n]
         err = np.hypot(a["curves"][name + "_err"][:n], b["curves"][name + "_err"][:n])
         ok = err > 0
