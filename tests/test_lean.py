@@ -160,3 +160,19 @@ def test_make_figures_counts_a_job_once_beside_its_lean_file(runs, tmp_path):
     assert rc == 0, text
     assert "left out the lean run file(s) job_s00000_lean.h5" in text and "analysing 2 run file(s)" in text
     assert "Fig. 3: wrote" in text
+
+
+def test_lattice_fingerprints_tell_machines_apart(tmp_path, capsys):
+    """scripts/lattice_fingerprints.py: the same lattices built twice agree; a differing hash is named."""
+    script = runpy.run_path(str(Path(__file__).resolve().parents[1] / "scripts" / "lattice_fingerprints.py"))
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert script["main"](["-o", str(a), "--radii", "4,6", "--samples", "2,1"]) == 0
+    assert script["main"](["-o", str(b), "--radii", "4", "--samples", "2"]) == 0
+    capsys.readouterr()
+    assert script["main"](["--compare", str(a), str(b)]) == 0
+    assert "2 lattices in both" in capsys.readouterr().out
+    other = json.loads(b.read_text())
+    other["lattices"]["R4_k1"]["cell_area"] = "0" * 64
+    b.write_text(json.dumps(other))
+    assert script["main"](["--compare", str(a), str(b)]) == 1
+    assert "cell_area: 1 the same, differ: R4_k1" in capsys.readouterr().out
