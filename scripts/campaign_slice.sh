@@ -9,7 +9,8 @@
 # finished job's statistics file (`shrinkwarp analyze RUN -o jobs/RUN_stats.h5`) and lean run file
 # (`shrinkwarp lean`: its break logs, a few percent of the run file) are made next to the
 # campaign's output folder, and `scripts/make_figures.py` pools the grid points whose run files are
-# here. OUT_DIR receives jobs.tgz (jobs/, the sweep record and the logs) and lean.tar.part.NN (the
+# here. OUT_DIR receives jobs.tgz (jobs/, the sweep record, the logs and the fingerprints of the
+# lattices this machine builds, scripts/lattice_fingerprints.py) and lean.tar.part.NN (the
 # lean files made by this call, in parts of at most 15 MB; `cat lean.tar.part.* | tar x` restores
 # them), both before the figures, then figures.tgz (figures/ with the pooled statistics; the
 # figures stop after FIGURES_LIMIT_S seconds, default 150). The run files themselves stay. PYTHON
@@ -49,8 +50,13 @@ for run in "$folder"/*.h5; do
   fi
 done
 echo "job statistics and lean files: $(( $(date +%s) - t0 )) s, ${#made[@]} new lean file(s)" | tee -a "$log"
+# which lattices this machine builds, for the lean files' round trip (scripts/lattice_fingerprints.py)
+# (FINGERPRINT_ARGS: its options, e.g. "--radii 30 --samples 2"; default R = 30 and 120)
+[ -f "$folder/lattice_fingerprints.json" ] || timeout 120 "$python" "$root/scripts/lattice_fingerprints.py" \
+  -o "$folder/lattice_fingerprints.json" ${FINGERPRINT_ARGS:-} >> "$log" 2>&1
 # packed before the figures, which may take long: a machine taken back meanwhile loses only them
-tar czf "$out/jobs.tgz" -C "$folder" jobs "record_$stamp.json" "sweep_$stamp.log" "slice_$stamp.log" 2>/dev/null
+tar czf "$out/jobs.tgz" -C "$folder" jobs "record_$stamp.json" "sweep_$stamp.log" "slice_$stamp.log" \
+  lattice_fingerprints.json 2>/dev/null
 if [ ${#made[@]} -gt 0 ]; then
   (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tar.part."
 fi

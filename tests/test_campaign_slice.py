@@ -34,7 +34,7 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
     campaign = tmp_path / "tiny.toml"
     campaign.write_text(CAMPAIGN)
     out = tmp_path / "back"
-    env = {**os.environ, "PYTHON": sys.executable}
+    env = {**os.environ, "PYTHON": sys.executable, "FINGERPRINT_ARGS": "--radii 5 --samples 2"}
     done = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(out)], env=env,
                           capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
@@ -45,7 +45,8 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
         with tarfile.open(out / packed) as tar:
             names += tar.getnames()
             tar.extractall(tmp_path / "unpacked", filter="data")
-    assert {"jobs/tiny_adhesion0.08_s00000_stats.h5", "jobs/tiny_adhesion0.08_s00002_stats.h5"} <= set(names)
+    assert {"jobs/tiny_adhesion0.08_s00000_stats.h5", "jobs/tiny_adhesion0.08_s00002_stats.h5",
+            "lattice_fingerprints.json"} <= set(names)
     assert any(n.startswith("figures/stats/") and n.endswith("_stats.h5") for n in names)
     parts = sorted(out.glob("lean.tar.part.*"))
     assert parts
