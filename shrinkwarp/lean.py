@@ -30,7 +30,7 @@ import numpy as np
 
 from .io import FORMAT, FORMAT_VERSION, RunFileError, atomic_h5, attr_text, open_run
 
-__all__ = ["LEAN_ATTR", "write_lean", "is_lean", "lattice_fingerprint", "load_lattice_arrays"]
+__all__ = ["LEAN_ATTR", "write_lean", "is_lean", "lattice_fingerprint", "rebuild_lattices", "load_lattice_arrays"]
 
 LEAN_ATTR = "lean"  # root attribute of a lean file (True)
 
@@ -81,10 +81,26 @@ def write_lean(src, dst) -> Path:
     return dst
 
 
-def load_lattice_arrays(path, root_attrs: dict, group) -> tuple[np.ndarray, np.ndarray]:
+def rebuild_lattices(path, root_attrs: dict, groups) -> dict:
+    """The lattices of a lean file's realisation ``groups``, rebuilt from the run's radius and
+    delta and each one's lattice seed (several processes where that pays, as for a run): name ->
+    lattice."""
+    from .run import prepare_lattices
+
+    params = json.loads(attr_text(root_attrs.get("params_json", "{}")))
+    for g in groups:
+        if "lattice_seed" not in g.attrs:
+            raise RunFileError(f"{path}: {g.name} records no lattice seed (not a lean file?)")
+    seeds = [int(g.attrs["lattice_seed"]) for g in groups]
+    built = prepare_lattices(float(params["radius"]), float(params.get("delta", 1.0)), seeds)
+    return {g.name: lattice for g, (lattice, _) in zip(groups, built)}
+
+
+def load_lattice_arrays(path, root_attrs: dict, group, lattice=None) -> tuple[np.ndarray, np.ndarray]:
     """``beam_cells`` and ``cell_area`` of a lean file's realisation ``group``: the cell graph of
-    its lattice rebuilt from the run's radius and delta and its lattice seed, checked against the
-    fingerprint, and the file's cell areas."""
+    its lattice rebuilt from the run's radius and delta and its lattice seed (or ``lattice``, so
+    rebuilt already: ``rebuild_lattices``), checked against the fingerprint, and the file's cell
+    areas."""
     from .lattice import build_lattice
 
     params = json.loads(attr_text(root_attrs.get("params_json", "{}")))
@@ -92,7 +108,9 @@ def load_lattice_arrays(path, root_attrs: dict, group) -> tuple[np.ndarray, np.n
     if "lattice_seed" not in a or "lattice_topology_sha256" not in a or "lattice" not in group:
         raise RunFileError(f"{path}: {group.name} records no lattice seed, fingerprint or cell areas (not a lean file?)")
     cell_area = group["lattice"]["cell_area"][()]
-    lattice = build_lattice(float(params["radius"]), delta=float(params.get("delta", 1.0)), seed=int(a["lattice_seed"]))
+    if lattice is None:
+        lattice = build_lattice(float(params["radius"]), delta=float(params.get("delta", 1.0)),
+                                seed=int(a["lattice_seed"]))
     beam_cells = np.asarray(lattice.beam_cells)
     found = lattice_fingerprint(beam_cells, len(lattice.cell_area))
     same = (found["lattice_num_cells"] == int(a["lattice_num_cells"]) == len(cell_area)

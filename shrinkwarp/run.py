@@ -46,23 +46,29 @@ def build_lattices(params: Params, *, workers: int | None = None, with_omega: bo
     large ensembles use a process pool (``workers`` processes, default: all cores; not inside a
     daemonic process such as a dask worker); the results do not depend on it. ``with_omega=False`` skips the bound (percolation needs no time step).
     """
+    seeds = [lattice_seed(params.seed, params.first_sample + k) for k in range(params.samples)]
+    prepared = prepare_lattices(params.radius, params.delta, seeds, params.adhesion if with_omega else None,
+                                workers=workers)
+    lattices = [lat for lat, _ in prepared]
+    return lattices, seeds, [omega for _, omega in prepared]
+
+
+def prepare_lattices(radius, delta, seeds, adhesion=None, *, workers: int | None = None) -> list:
+    """(lattice, omega_max or None) of each lattice seed, in a process pool where that pays (see
+    ``build_lattices``); ``adhesion`` None skips the bound of the fastest mode."""
     import os
 
-    seeds = [lattice_seed(params.seed, params.first_sample + k) for k in range(params.samples)]
-    args = [(params.radius, params.delta, s, params.adhesion if with_omega else None) for s in seeds]
+    args = [(radius, delta, s, adhesion) for s in seeds]
     workers = min(os.cpu_count() or 1, len(seeds)) if workers is None else workers
-    per_sample = 1.8 if with_omega else 1.1  # seconds at R = 120 on one core, measured
-    serial_seconds = per_sample * (params.radius / 120.0) ** 2 * len(seeds)
+    per_sample = 1.1 if adhesion is None else 1.8  # seconds at R = 120 on one core, measured
+    serial_seconds = per_sample * (radius / 120.0) ** 2 * len(seeds)
     if workers > 1 and serial_seconds > 8.0 and can_spawn_processes():
         from concurrent.futures import ProcessPoolExecutor
         import multiprocessing
 
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            prepared = list(pool.map(_prepare, *zip(*args)))
-    else:
-        prepared = [_prepare(*a) for a in args]
-    lattices = [lat for lat, _ in prepared]
-    return lattices, seeds, [omega for _, omega in prepared]
+            return list(pool.map(_prepare, *zip(*args)))
+    return [_prepare(*a) for a in args]
 
 
 def break_order(step: np.ndarray, value: np.ndarray) -> np.ndarray:

@@ -78,8 +78,10 @@ def test_rebuilt_vertices_that_differ_do_not_change_the_masses(runs, tmp_path, m
     lean = tmp_path / "lean.h5"
     assert cli.main(["lean", str(runs[1]), "-o", str(lean)]) == 0
     build = lattice_module.build_lattice
+    calls = []
 
     def shifted(*args, **kwargs):
+        calls.append(kwargs.get("seed"))
         lat = build(*args, **kwargs)
         area = np.array(lat.cell_area, dtype=float)
         area[10:12] += (0.05, -0.05)  # area moved between two cells: the same total
@@ -90,7 +92,9 @@ def test_rebuilt_vertices_that_differ_do_not_change_the_masses(runs, tmp_path, m
     assert not np.array_equal(shifted(5.0, delta=1.0, seed=1).cell_area, build(5.0, delta=1.0, seed=1).cell_area)
     a, b = tmp_path / "a_stats.h5", tmp_path / "b_stats.h5"
     assert cli.main(["analyze", str(runs[1]), "-o", str(a), *ANALYZE, "--no-plot"]) == 0
+    calls.clear()
     assert cli.main(["analyze", str(lean), "-o", str(b), *ANALYZE, "--no-plot"]) == 0
+    assert len(calls) == 2  # the two lattices of the job were rebuilt by the shifted builder
     _same_statistics(read_stats(a), read_stats(b), fitted=False)
 
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..io import RunFileError, open_run
-from ..lean import is_lean, load_lattice_arrays
+from ..lean import is_lean, load_lattice_arrays, rebuild_lattices
 from ..params import saved_params
 from .fragments import FragmentHistory, fragment_history
 
@@ -72,6 +72,9 @@ def load_run(path) -> RunData:
         if "realisations" not in f or len(f["realisations"]) == 0:
             raise RunFileError(f"{path}: the file holds no realisations")
         lean = is_lean(attrs)  # a lean run file (shrinkwarp.lean): break logs, lattices by seed
+        kept = [f["realisations"][n] for n in sorted(f["realisations"])
+                if f["realisations"][n].attrs.get("stop_reason") != "diverged"]
+        rebuilt = rebuild_lattices(path, attrs, kept) if lean else {}
         histories, realisations, excluded = [], [], []
         for name in sorted(f["realisations"]):
             g = f["realisations"][name]
@@ -82,7 +85,7 @@ def load_run(path) -> RunData:
                 if sub not in g:
                     raise RunFileError(f"{path}: {g.name}/{sub} is missing (truncated or foreign file)")
             if lean:  # the lattice rebuilt from its seed, checked against the file's fingerprint
-                beam_cells, cell_area = load_lattice_arrays(path, attrs, g)
+                beam_cells, cell_area = load_lattice_arrays(path, attrs, g, rebuilt[g.name])
             else:
                 beam_cells = _read(g["lattice"], "beam_cells", path)
                 cell_area = _read(g["lattice"], "cell_area", path)
