@@ -1,5 +1,10 @@
 """Small builders shared by the tests."""
 
+import contextlib
+import io
+import runpy
+from pathlib import Path
+
 import numpy as np
 
 from shrinkwarp.lattice import build_lattice
@@ -61,3 +66,15 @@ def quasistatic_one_failing_once(*args):
             log.write(f"{os.getpid()}\n")
         return _quasistatic_one(*args)
     raise RuntimeError("injected failure of one realisation")
+
+
+MAKE_FIGURES_SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
+MAKE_FIGURES = runpy.run_path(str(MAKE_FIGURES_SCRIPT))  # the script's functions, without running main
+
+
+def make_figures(argv):
+    """Run scripts/make_figures.py's main on ``argv``: (exit status, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = MAKE_FIGURES["main"]([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()

@@ -1,9 +1,6 @@
 """The figure layer: every paper figure drawn from a tiny campaign by scripts/make_figures.py."""
 
-import contextlib
-import io
 import json
-import runpy
 from pathlib import Path
 
 import matplotlib
@@ -13,13 +10,10 @@ matplotlib.use("Agg")
 import numpy as np
 import pytest
 from figure_data import make_tiny_campaign
+from helpers import MAKE_FIGURES, make_figures
 
 from shrinkwarp import cli, figures
 from shrinkwarp.analysis.stats import read_stats, resolve_source
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
-MAKE_FIGURES = runpy.run_path(str(SCRIPT))  # the script's functions, without running main
-
 
 def crack_field_json(adhesions=(0.001, 0.08, 5.0)):
     """A crack-field result as `shrinkwarp crack-field` describes it: per adhesion x, mean, err, A, A_err; kappa."""
@@ -30,13 +24,6 @@ def crack_field_json(adhesions=(0.001, 0.08, 5.0)):
         out["adhesions"][f"{a:g}"] = {"x": x.tolist(), "mean": (amplitude / x + 1).tolist(),
                                       "err": (0.02 * np.ones_like(x)).tolist(), "A": amplitude, "A_err": 0.05}
     return out
-
-
-def make_figures(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = MAKE_FIGURES["main"]([str(a) for a in argv])
-    return rc, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,5 @@
 """`shrinkwarp lean`: break logs without lattices and states give the statistics of the run file."""
 
-import contextlib
-import io
 import json
 import runpy
 from pathlib import Path
@@ -9,6 +7,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from helpers import make_figures
 
 from shrinkwarp import cli
 from shrinkwarp.analysis.stats import read_stats
@@ -131,12 +130,9 @@ def test_make_figures_skips_patterns_of_a_lean_run(runs, tmp_path):
     folder.mkdir()
     for run in runs:
         assert cli.main(["lean", str(run), "-o", str(folder / run.name)]) == 0
-    script = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
-    log = io.StringIO()
-    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        rc = runpy.run_path(str(script))["main"]([str(folder), "-o", str(tmp_path / "figs"), "--only", "3,4,5,10",
-                                                  "--bootstrap", "30"])
-    text = log.getvalue()
+    rc, stdout, stderr = make_figures([str(folder), "-o", str(tmp_path / "figs"), "--only",
+                                      "3,4,5,10", "--bootstrap", "30"])
+    text = stdout + stderr
     assert rc == 0, text
     assert "analysing 2 run file(s)" in text and "Fig. 10: wrote" in text
     assert "Fig. 3: skipped" in text and "Fig. 4: skipped" in text and "is lean" in text
@@ -155,12 +151,9 @@ def test_make_figures_counts_a_job_once_beside_its_lean_file(runs, tmp_path):
     for run in runs:
         shutil.copy(run, folder)
     assert cli.main(["lean", str(folder / runs[0].name)]) == 0  # -> job_s00000_lean.h5
-    script = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
-    log = io.StringIO()
-    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        rc = runpy.run_path(str(script))["main"]([str(folder), "-o", str(tmp_path / "figs"), "--only", "3,5",
-                                                  "--bootstrap", "30"])
-    text = log.getvalue()
+    rc, stdout, stderr = make_figures([str(folder), "-o", str(tmp_path / "figs"), "--only",
+                                      "3,5", "--bootstrap", "30"])
+    text = stdout + stderr
     assert rc == 0, text
     assert "left out the lean run file(s) job_s00000_lean.h5" in text and "analysing 2 run file(s)" in text
     assert "Fig. 3: wrote" in text

@@ -6,6 +6,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from helpers import make_figures
 
 from shrinkwarp import cli
 from shrinkwarp.analysis.ensemble import CURVES
@@ -24,7 +25,8 @@ def jobs(tmp_path_factory):
     runs = []
     for first, samples in JOBS:
         runs.append(folder / f"point_s{first:05d}.h5")
-        assert cli.main(["run", *RUN, "--first-sample", str(first), "--samples", str(samples), "-o", str(runs[-1])]) == 0
+        assert cli.main(["run", *RUN, "--first-sample", str(first), "--samples", str(samples),
+                         "-o", str(runs[-1])]) == 0
     stats = []
     for run in runs:  # each job analysed alone, as on the machine where it ran
         stats.append(run.with_name(run.stem + "_stats.h5"))
@@ -118,11 +120,7 @@ def test_make_figures_pools_the_statistics_of_a_point_without_run_files(jobs, tm
     """A folder of the jobs' statistics files alone (their runs stayed where they ran): the grid
     point is their pool, the same numbers as the analysis of the run files; a file whose
     realisations are also in another is left out, and the figures needing p(m) say it is missing."""
-    import contextlib
-    import io
-    import runpy
     import shutil
-    from pathlib import Path
 
     _, stats, together = jobs
     folder = tmp_path / "stats_only"
@@ -131,14 +129,13 @@ def test_make_figures_pools_the_statistics_of_a_point_without_run_files(jobs, tm
         shutil.copy(s, folder)
     # a copy of the first job's statistics under another name: overlaps, is left out
     shutil.copy(stats[0], folder / "again_stats.h5")
-    script = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
-    out, log = tmp_path / "figures", io.StringIO()
-    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        rc = runpy.run_path(str(script))["main"]([str(folder), "-o", str(out), "--only", "5,10"])
-    text = log.getvalue()
+    out = tmp_path / "figures"
+    rc, stdout, stderr = make_figures([str(folder), "-o", str(out), "--only", "5,10"])
+    text = stdout + stderr
     assert rc == 0, text
     # of the two copies of the first job's statistics, one is pooled and the other named as left out
-    assert "pooled 3 statistics files" in text and "left out: point_s00000_stats.h5 (realisations also in another)" in text
+    assert "pooled 3 statistics files" in text
+    assert "left out: point_s00000_stats.h5 (realisations also in another)" in text
     pooled = read_stats(out / "stats" / "point_pooled_stats.h5")
     a = read_stats(together)
     np.testing.assert_array_equal(pooled["per_realisation"]["m_av"], a["per_realisation"]["m_av"])
@@ -150,9 +147,6 @@ def test_make_figures_pools_the_statistics_of_a_point_without_run_files(jobs, tm
 def test_make_figures_pools_the_runs_here_with_the_statistics_of_other_jobs(jobs, tmp_path):
     """The run file of one job beside the statistics files of the others (analysed in earlier
     leases): the point is all six realisations, those of the run analysed here first."""
-    import contextlib
-    import io
-    import runpy
     import shutil
 
     runs, stats, together = jobs
@@ -161,11 +155,9 @@ def test_make_figures_pools_the_runs_here_with_the_statistics_of_other_jobs(jobs
     shutil.copy(runs[0], folder)
     for s in stats[1:]:
         shutil.copy(s, folder)
-    script = Path(__file__).resolve().parents[1] / "scripts" / "make_figures.py"
-    out, log = tmp_path / "figures", io.StringIO()
-    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        rc = runpy.run_path(str(script))["main"]([str(folder), "-o", str(out), "--only", "5,10", "--bootstrap", "30"])
-    text = log.getvalue()
+    out = tmp_path / "figures"
+    rc, stdout, stderr = make_figures([str(folder), "-o", str(out), "--only", "5,10", "--bootstrap", "30"])
+    text = stdout + stderr
     assert rc == 0, text
     assert "analysing 1 run file(s)" in text and "pooled 3 statistics files" in text
     pooled = read_stats(out / "stats" / "point_pooled_stats.h5")
@@ -174,7 +166,6 @@ def test_make_figures_pools_the_runs_here_with_the_statistics_of_other_jobs(jobs
     np.testing.assert_array_equal(pooled["curves"]["m_av"], a["curves"]["m_av"])
     assert "pooled from statistics files" in text  # why Fig. 10 has no p(m) there
     # analysed here with another bootstrap size than the jobs were: not pooled, and the note says why
-    log = io.StringIO()
-    with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-        rc = runpy.run_path(str(script))["main"]([str(folder), "-o", str(tmp_path / "other"), "--only", "5"])
-    assert rc == 0 and "do not pool" in log.getvalue() and "bootstrap resamples" in log.getvalue()
+    rc, stdout, stderr = make_figures([str(folder), "-o", str(tmp_path / "other"), "--only", "5"])
+    text = stdout + stderr
+    assert rc == 0 and "do not pool" in text and "bootstrap resamples" in text
