@@ -249,9 +249,8 @@ def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_da
         if point in owner:
             a, b = json.loads(owner[point])[1], json.loads(system)[1]
             differ = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            raise InputError(f"two parameter sets at {point[0]} R = {point[1]:g}"
-                             + ("" if point[2] is None else f", adhesion {point[2]:g}")
-                             + f": they differ in {', '.join(differ)}; pass the files of one")
+            raise InputError(f"two parameter sets at {_point_text(point)}: they differ in {', '.join(differ)}; "
+                             "pass the files of one")
         owner[point] = system
     # the figures set points of other sizes and adhesions side by side: the rest of the physics must
     # be one (the campaign's overrides vary only the stopping damage and strain)
@@ -300,8 +299,7 @@ def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_da
                 else:
                     cache.parent.mkdir(parents=True, exist_ok=True)
                     total = sum(r.samples for r in runs)
-                    log(f"analysing {len(runs)} run file(s) of {point[0]} R = {point[1]:g}"
-                        + ("" if point[2] is None else f", adhesion {point[2]:g}") + f" ({total} realisations) ...")
+                    log(f"analysing {len(runs)} run file(s) of {_point_text(point)} ({total} realisations) ...")
                     analysis = analyze_run([str(r.path) for r in runs], step=step, n_boot=n_boot, pm_damages=pm_damages)
                     write_stats(analysis, cache, relative_sources=True)
                     chosen = classify_h5(cache, explicit=True)
@@ -317,6 +315,11 @@ def resolve_points(inv: Inventory, out: Path, *, step: float, n_boot: int, pm_da
         points[point] = Point(mode=point[0], radius=point[1], adhesion=point[2], stats_path=chosen.path,
                               stats=read_stats(chosen.path), runs=[r.path for r in runs])
     return points
+
+
+def _point_text(point) -> str:
+    """(mode, R, adhesion) as the messages name it."""
+    return f"{point[0]} R = {point[1]:g}" + ("" if point[2] is None else f", adhesion {point[2]:g}")
 
 
 def _pool_statistics(members, out: Path, point, inv: Inventory, log, *, step: float, prefer=None) -> FileInfo:
@@ -344,12 +347,12 @@ def _pool_statistics(members, out: Path, point, inv: Inventory, log, *, step: fl
             continue
         seeds = {int(x) for x in stats["per_realisation"].get("lattice_seed", [])}
         if s is first:
-            covered = seeds
+            covered, first_step = seeds, float(stats["attrs"]["step"])
         elif not seeds:
             left.append(f"{s.path.name} (no lattice seeds: written by an older shrinkwarp)")
         elif seeds & covered:
             left.append(f"{s.path.name} (realisations also in another)")
-        elif not math.isclose(float(stats["attrs"]["step"]), float(read_stats(first.path)["attrs"]["step"])):
+        elif not math.isclose(float(stats["attrs"]["step"]), first_step):
             left.append(f"{s.path.name} (damage step {float(stats['attrs']['step']):g})")
         else:
             taken.append(s)
@@ -357,8 +360,7 @@ def _pool_statistics(members, out: Path, point, inv: Inventory, log, *, step: fl
     left_text = f"; left out: {', '.join(left)}" if left else ""
     if len(taken) == 1:
         if left:
-            inv.notes.append(f"{first.path.name}: used (K = {first.samples}) for {point[0]} R = {point[1]:g}"
-                             + ("" if point[2] is None else f", adhesion {point[2]:g}") + left_text)
+            inv.notes.append(f"{first.path.name}: used (K = {first.samples}) for {_point_text(point)}{left_text}")
         return first
     taken.sort(key=lambda s: int(s.params.get("first_sample", 0)))  # the jobs' order, as their run files pool
     # the name the jobs share (NAME_sNNNNN_stats.h5 from a sweep), the commonest where they differ
@@ -373,11 +375,10 @@ def _pool_statistics(members, out: Path, point, inv: Inventory, log, *, step: fl
                          f"do not pool: {exc}")
         return first
     pooled = classify_h5(target, explicit=True)
-    log(f"pooled {len(taken)} statistics files of {point[0]} R = {point[1]:g}"
-        + ("" if point[2] is None else f", adhesion {point[2]:g}") + f" ({pooled.samples} realisations, no p(m)) "
+    log(f"pooled {len(taken)} statistics files of {_point_text(point)} ({pooled.samples} realisations, no p(m)) "
         f"into {target}{left_text}")
-    if not math.isclose(float(read_stats(target)["attrs"]["step"]), step):
-        inv.notes.append(f"{target.name}: damage step {float(read_stats(target)['attrs']['step']):g}, not --step {step:g}")
+    if not math.isclose(first_step, step):  # the pooled file's: every member has it
+        inv.notes.append(f"{target.name}: damage step {first_step:g}, not --step {step:g}")
     return pooled
 
 

@@ -96,21 +96,14 @@ def rebuild_lattices(path, root_attrs: dict, groups) -> dict:
     return {g.name: lattice for g, (lattice, _) in zip(groups, built)}
 
 
-def load_lattice_arrays(path, root_attrs: dict, group, lattice=None) -> tuple[np.ndarray, np.ndarray]:
+def load_lattice_arrays(path, group, lattice) -> tuple[np.ndarray, np.ndarray]:
     """``beam_cells`` and ``cell_area`` of a lean file's realisation ``group``: the cell graph of
-    its lattice rebuilt from the run's radius and delta and its lattice seed (or ``lattice``, so
-    rebuilt already: ``rebuild_lattices``), checked against the fingerprint, and the file's cell
-    areas."""
-    from .lattice import build_lattice
-
-    params = json.loads(attr_text(root_attrs.get("params_json", "{}")))
+    ``lattice``, its lattice rebuilt from its seed (``rebuild_lattices``), checked against the
+    fingerprint, and the file's cell areas."""
     a = group.attrs
-    if "lattice_seed" not in a or "lattice_topology_sha256" not in a or "lattice" not in group:
-        raise RunFileError(f"{path}: {group.name} records no lattice seed, fingerprint or cell areas (not a lean file?)")
+    if "lattice_topology_sha256" not in a or "lattice" not in group:
+        raise RunFileError(f"{path}: {group.name} records no lattice fingerprint or cell areas (not a lean file?)")
     cell_area = group["lattice"]["cell_area"][()]
-    if lattice is None:
-        lattice = build_lattice(float(params["radius"]), delta=float(params.get("delta", 1.0)),
-                                seed=int(a["lattice_seed"]))
     beam_cells = np.asarray(lattice.beam_cells)
     found = lattice_fingerprint(beam_cells, len(lattice.cell_area))
     same = (found["lattice_num_cells"] == int(a["lattice_num_cells"]) == len(cell_area)

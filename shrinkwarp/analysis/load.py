@@ -85,7 +85,7 @@ def load_run(path) -> RunData:
                 if sub not in g:
                     raise RunFileError(f"{path}: {g.name}/{sub} is missing (truncated or foreign file)")
             if lean:  # the lattice rebuilt from its seed, checked against the file's fingerprint
-                beam_cells, cell_area = load_lattice_arrays(path, attrs, g, rebuilt[g.name])
+                beam_cells, cell_area = load_lattice_arrays(path, g, rebuilt[g.name])
             else:
                 beam_cells = _read(g["lattice"], "beam_cells", path)
                 cell_area = _read(g["lattice"], "cell_area", path)
