@@ -129,23 +129,16 @@ def write_pooled_stats(paths, output) -> dict:
                 pass
         return os.path.basename(source)
 
-    sources_by_file = [[recorded(p, s["attrs"], x) for x in json.loads(attr_text(s["attrs"].get("sources_json", "[]")))]
-                       for p, s in zip(pooled["paths"], files)]
-
-    def sources_of(stats):
-        return sources_by_file[next(k for k, f in enumerate(files) if f is stats)]
-
-    def excluded_of(stats):
+    sources, excluded = [], []
+    for path, stats in zip(pooled["paths"], files):
+        attrs = stats["attrs"]
+        own = [recorded(path, attrs, x) for x in json.loads(attr_text(attrs.get("sources_json", "[]")))]
+        sources += own
         # "RUNFILE:REALISATION" where the file pooled several runs, the realisation alone where one
-        out = []
-        for entry in json.loads(attr_text(stats["attrs"].get("excluded_json", "[]"))):
-            path, sep, name = entry.rpartition(":")
-            out.append(f"{os.path.basename(path)}:{name}" if sep
-                       else f"{os.path.basename((sources_of(stats) or ['?'])[0])}:{entry}")
-        return out
-
-    sources = [n for s in files for n in sources_of(s)]
-    excluded = [n for s in files for n in excluded_of(s)]
+        for entry in json.loads(attr_text(attrs.get("excluded_json", "[]"))):
+            run, sep, name = entry.rpartition(":")
+            excluded.append(f"{os.path.basename(run)}:{name}" if sep
+                            else f"{os.path.basename((own or ['?'])[0])}:{entry}")
     with atomic_h5(output, STATS_FORMAT, STATS_VERSION) as f:
         f.attrs["source"] = sources[0] if sources else ""
         f.attrs["sources_json"] = json.dumps(sources)
