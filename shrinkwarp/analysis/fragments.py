@@ -12,6 +12,7 @@ most N - 1 merges, not over all N_B beams.
 from __future__ import annotations
 
 import heapq
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,8 +163,11 @@ def fragment_history(beam_cells, cell_mass, break_order) -> FragmentHistory:
     alive = np.ones(k, dtype=bool)
     heap = [(-m, f, 0) for f, m in enumerate(mass)]
     heapq.heapify(heap)
-    sum_m = float(mass.sum())
-    sum_m2 = float(np.dot(mass, mass))
+    # correctly rounded sums, the same bits on every machine (np.dot's BLAS kernel depends on the
+    # processor: a job analysed on the GPU machine and its lean file analysed here differed in the
+    # last bits of M_av)
+    sum_m = math.fsum(mass)
+    sum_m2 = math.fsum(mass * mass)
     n_frag = k
 
     def find(x):
