@@ -48,7 +48,7 @@ from pathlib import Path
 from .params import PARAM_NAMES, Params, ParameterError, describe_differences, read_toml
 
 __all__ = ["Job", "cuda_device_for", "expand_jobs", "load_campaign", "run_job", "run_serial", "run_sweep",
-           "select_jobs", "sweep_timing"]
+           "select_jobs", "sweep_timing", "done_elsewhere"]
 
 
 @dataclass(frozen=True)
@@ -261,6 +261,43 @@ def stale_reason(job: Job) -> str | None:
         return None
     differ = job.params.differences(saved, **recorded)
     return describe_differences(differ, there="in the file", here="in the campaign") or None
+
+
+def done_elsewhere(jobs: list[Job], places) -> dict[str, tuple[Path, str]]:
+    """For ``--dry-run --done``: the jobs whose runs have statistics in ``places`` (statistics files,
+    or folders whose ``*_stats.h5`` count), i.e. that ran on a machine whose run files are gone.
+    A statistics file covers a job when its ``sources_json`` names the job's run file (``analyze``
+    of the run, or of its lean file, which keeps the name; ``pool`` keeps its members' sources).
+    Returns {job name: (statistics file, '' or the parameters in which the file's system differs
+    from the job's, in words)}; the realisation batch, device and chunk length do not count."""
+    from .analysis.load import JOB_PARAMS
+    from .analysis.stats import STATS_FORMAT
+    from .io import RunFileError, attr_text, open_checked
+
+    files = []
+    for place in map(Path, places):
+        if place.is_dir():
+            files += sorted(place.glob("*_stats.h5"))
+        elif place.is_file():
+            files.append(place)
+        else:
+            raise ParameterError("--done", "statistics files or folders of them", str(place))
+    by_name = {j.path.name: j for j in jobs}
+    out = {}
+    for path in files:
+        try:
+            with open_checked(path, STATS_FORMAT, "statistics") as f:
+                sources = json.loads(attr_text(f.attrs.get("sources_json", "[]")))
+                saved = json.loads(attr_text(f.attrs.get("params_json", "{}")))
+        except (RunFileError, ValueError) as err:
+            raise ParameterError("--done", "readable statistics files", str(err)) from None
+        for source in sources:
+            job = by_name.get(Path(source).name)
+            if job is None or job.name in out:
+                continue
+            differ = {k: v for k, v in job.params.differences(saved).items() if k not in JOB_PARAMS}
+            out[job.name] = (path, describe_differences(differ, there="there", here="in the campaign"))
+    return out
 
 
 def run_job(job: Job) -> dict:

@@ -225,6 +225,52 @@ def test_dry_run_estimates_time(campaign, capsys):
     assert second_line(False).endswith("[its checkpoint will not resume (not a readable checkpoint)" + refused)
 
 
+def test_dry_run_counts_jobs_done_elsewhere(campaign, capsys, tmp_path):
+    """--done: statistics files of jobs that ran on a machine whose run files are gone (a lent
+    GPU) make those jobs done, if the file's system is the job's; otherwise the job runs again."""
+    from shrinkwarp import cli
+    from shrinkwarp.analysis.stats import STATS_FORMAT
+
+    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
+
+    def stats(path, sources, **changed):  # what done_elsewhere reads of a statistics file
+        params = {**jobs[0].params.to_dict(), "samples": 4, "first_sample": 0, "device": "cuda:0", **changed}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with h5py.File(path, "w") as f:
+            f.attrs.update({"format": STATS_FORMAT, "complete": True, "sources_json": json.dumps(sources),
+                            "params_json": json.dumps(params)})
+        return path
+
+    # a grid point pooled from its two jobs (lean files keep the run files' names), and a job of
+    # R = 6 analysed with another rate
+    pooled = stats(tmp_path / "done" / "t_radius5_stats.h5", ["t_radius5_s00000.h5", "lean/t_radius5_s00002.h5"])
+    stats(tmp_path / "done" / "t_radius6_s00000_stats.h5", ["t_radius6_s00000.h5"], radius=6, rate=2e-4)
+    stats(tmp_path / "done" / "unrelated_stats.h5", ["other_s00000.h5"])
+
+    def dry(*args):
+        code = cli.main(["sweep", str(campaign), "--dry-run", *args])
+        return code, capsys.readouterr()
+
+    code, out = dry("--done", str(tmp_path / "done"))
+    lines = out.out.strip().splitlines()
+    assert code == 0, out.err
+    assert lines[0].endswith(f"[done elsewhere: {pooled}]") and lines[1].endswith(f"[done elsewhere: {pooled}]")
+    assert "[stale elsewhere: " in lines[2] and "rate 0.0002 there, 0.0001 in the campaign" in lines[2]
+    assert lines[3].endswith("[to run]")
+    assert lines[-1].startswith("4 jobs, 2 to run (2 done elsewhere, by --done), ")
+    code, out = dry("--done", str(pooled))  # a file as well as a folder
+    assert code == 0 and out.out.strip().splitlines()[-1].startswith("4 jobs, 2 to run (2 done elsewhere")
+    # what cannot be read is an error, not a job silently left to run
+    not_stats = tmp_path / "x_stats.h5"
+    with h5py.File(not_stats, "w") as f:
+        f.attrs["format"] = "something else"
+    for bad in (tmp_path / "missing", not_stats):
+        code, out = dry("--done", str(bad))
+        assert code == 2 and "--done" in out.err and str(bad) in out.err
+    assert cli.main(["sweep", str(campaign), "--done", str(pooled)]) == 2  # a dry run's option only
+    assert "--dry-run beside it" in capsys.readouterr().err
+
+
 def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
     import json
 
@@ -295,14 +341,14 @@ def test_paper_campaign_expands():
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
     jobs = expand_jobs(load_campaign(path), root=path.parent)
-    # jobs of 25, but the five R = 30 points not run in jobs of 25 (one job of 100 each)
-    assert len(jobs) == 4 * 8 * 4 - 5 * 3
+    # jobs of 25, but the five R = 30 and five R = 60 points not run in jobs of 25 (one job of 100 each)
+    assert len(jobs) == 4 * 8 * 4 - 10 * 3
     assert {j.params.radius for j in jobs} == {30, 60, 90, 120}
     for radius in (30, 60, 90, 120):
         for adhesion in (0.001, 0.0016, 0.008, 0.02, 0.08, 0.3, 1.0, 5.0):
             point = [j.params for j in jobs if j.params.radius == radius and j.params.adhesion == adhesion]
             assert sum(p.samples for p in point) == 100
-            whole = radius == 30 and adhesion not in (0.08, 1.0, 5.0)
+            whole = radius in (30, 60) and adhesion not in (0.08, 1.0, 5.0)
             assert [p.samples for p in point] == ([100] if whole else [25] * 4), (radius, adhesion)
 
 
@@ -347,7 +393,7 @@ def test_paper_campaign_damage_ranges():
     # before (R = 60, K = 20; docs/validation.md); the others keep the default limit, and so do
     # R = 30 at 1e-3 and 1.6e-3, whose damage hardly grows past its peaks by 0.1 (R = 30, K = 20)
     eps_max = {a: 0.1 if a <= 0.02 else Params().eps_max for a in expected}
-    strain = {0.001: 0.1, 0.0016: 0.1, 0.008: 0.1, 0.02: 0.1, 0.08: 0.034, 0.3: 0.035, 1.0: 0.029, 5.0: 0.014}
+    strain = {0.001: 0.1, 0.0016: 0.1, 0.008: 0.1, 0.02: 0.1, 0.08: 0.034, 0.3: 0.069, 1.0: 0.029, 5.0: 0.014}
     long_weak = {(30, 0.001), (30, 0.0016)}
     jobs = expand_jobs(load_campaign(path), root=path.parent)
     assert all(j.params.d_max == expected[j.params.adhesion] for j in jobs)
