@@ -47,8 +47,8 @@ from pathlib import Path
 
 from .params import PARAM_NAMES, Params, ParameterError, describe_differences, read_toml
 
-__all__ = ["Job", "cuda_device_for", "expand_jobs", "load_campaign", "run_job", "run_serial", "run_sweep",
-           "select_jobs", "sweep_timing", "done_elsewhere"]
+__all__ = ["Job", "cuda_device_for", "done_elsewhere", "expand_jobs", "load_campaign", "run_job", "run_serial",
+           "run_sweep", "select_jobs", "sweep_timing"]
 
 
 @dataclass(frozen=True)
