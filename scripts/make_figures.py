@@ -504,8 +504,8 @@ class Context:
 
 
 def _source_run(point: Point):
-    """A run file of the point: its own (a full one where it has one), or the statistics' source
-    if that still exists."""
+    """A run file of the point: its own (a full one where it has one, else a lean one), or the
+    statistics' source if that still exists."""
     if point.runs:
         import h5py
 
@@ -530,14 +530,7 @@ def _read_pattern(point: Point):
     path = _source_run(point)
     if path is None:
         raise Skip(f"{point.label}: no run file (patterns need the lattice and break log)")
-    import h5py
-
-    from shrinkwarp.lean import is_lean
-
-    with h5py.File(path, "r") as f:
-        if is_lean(f.attrs):
-            raise Skip(f"{point.label}: its run file is lean (no states: patterns need the full run file)")
-    return read_pattern(path, 0)
+    return read_pattern(path, 0)  # a lean file's lattice rebuilt from its seed, as for its statistics
 
 
 def draw_fig1(ctx, fig):

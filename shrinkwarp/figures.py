@@ -7,7 +7,8 @@ files. The data are:
 - statistics dicts of ``shrinkwarp.analysis.stats.read_stats`` (curves versus damage with errors,
   ``d_c``, p(m) histograms with their fits); their ``attrs`` give R and the adhesion;
 - :class:`Pattern`, one realisation of a run file (lattice, break log, snapshots), read by
-  :func:`read_pattern`; the intact beams at any damage follow from the break log;
+  :func:`read_pattern` (also from a lean run file, its lattice rebuilt from its seed); the intact
+  beams at any damage follow from the break log;
 - collapse results of ``shrinkwarp.analysis.collapse.collapse_analysis``, or the JSON that
   ``shrinkwarp collapse`` writes (decoded), both read through :func:`collapse_parameters`;
 - the crack-field JSON of ``shrinkwarp crack-field`` (decoded) for Fig. 2.
@@ -318,13 +319,15 @@ class Pattern:
 
 
 def read_pattern(path, realisation: int = 0) -> Pattern:
-    """Read realisation number ``realisation`` (position in the file, 0 = first) of a run file."""
+    """Read realisation number ``realisation`` (position in the file, 0 = first) of a run file.
+
+    A lean run file (``shrinkwarp.lean``) holds no cell geometry: its lattice is rebuilt from the
+    run's radius, delta and the realisation's lattice seed, and used if its cell graph is the
+    recorded one (``load_lattice_arrays``); the areas are the file's. It has no snapshots, so the
+    pattern draws undeformed only, which is how Figs. 3 and 4 draw."""
     from .io import RunFileError, attr_text, open_run
 
     with open_run(path) as f:
-        if f.attrs.get("lean", False):
-            raise RunFileError(f"{path}: a lean run file (shrinkwarp.lean: no cell geometry or states); patterns "
-                               "need the full run file")
         names = sorted(f.get("realisations", {}))
         if not 0 <= realisation < len(names):
             raise RunFileError(f"{path}: has {len(names)} realisations, not realisation {realisation}")
@@ -342,17 +345,23 @@ def read_pattern(path, realisation: int = 0) -> Pattern:
                 raise RunFileError(f"{path}: {g.name}/{name} is missing")
             return default
 
-        n = len(read(lat, "cell_area"))
+        if f.attrs.get("lean", False):
+            from .lean import load_lattice_arrays, rebuild_lattices
+
+            rebuilt = rebuild_lattices(path, dict(f.attrs), [g])[g.name]
+            beam_cells, cell_area = load_lattice_arrays(path, g, rebuilt)
+            geometry = {name: getattr(rebuilt, name) for name in
+                        ("cell_centroid", "cell_vertex_start", "vertex_position", "cell_generator", "beam_width",
+                         "beam_edge")}
+            geometry.update(cell_area=cell_area, beam_cells=beam_cells)
+        else:
+            geometry = {name: read(lat, name) for name in
+                        ("cell_centroid", "cell_vertex_start", "vertex_position", "cell_generator", "cell_area",
+                         "beam_cells", "beam_width", "beam_edge")}
+        n = len(geometry["cell_area"])
         mode = attr_text(f.attrs.get("mode", "simulation"))
         return Pattern(
-            cell_centroid=read(lat, "cell_centroid"),
-            cell_vertex_start=read(lat, "cell_vertex_start"),
-            vertex_position=read(lat, "vertex_position"),
-            cell_generator=read(lat, "cell_generator"),
-            cell_area=read(lat, "cell_area"),
-            beam_cells=read(lat, "beam_cells"),
-            beam_width=read(lat, "beam_width"),
-            beam_edge=read(lat, "beam_edge"),
+            **geometry,
             break_order=read(brk, "beam"),
             break_strain=read(brk, "strain", np.zeros(0)),
             snapshot_damage=read(snap, "damage", np.zeros(0)),

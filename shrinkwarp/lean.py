@@ -15,9 +15,10 @@ the rebuilt cell graph is the run's (a NumPy or SciPy whose Voronoi construction
 differently may shift vertices, which the stored areas make harmless, or change the graph,
 which the hash refuses).
 
-The pictures that need snapshots or final states (Figs. 3 and 4) are not drawn from a lean file;
-the pattern picture of ``analyze`` is drawn on the rebuilt lattice's polygons. A lean file put
-at a job's path counts as the finished job for ``shrinkwarp sweep`` (its results are there).
+The pattern pictures (``analyze``'s, Figs. 3 and 4 through ``figures.read_pattern``) are drawn
+on the rebuilt lattice's polygons, undeformed: a lean file has no snapshots or final states. A
+lean file put at a job's path counts as the finished job for ``shrinkwarp sweep`` (its results
+are there).
 """
 
 from __future__ import annotations

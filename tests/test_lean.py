@@ -125,7 +125,33 @@ def test_a_lattice_that_is_not_the_runs_is_refused(runs, tmp_path, capsys):
     assert "a file other than the run file" in capsys.readouterr().err
 
 
-def test_make_figures_skips_patterns_of_a_lean_run(runs, tmp_path):
+def test_patterns_of_a_lean_file_are_those_of_its_run(runs, tmp_path):
+    """Figs. 3 and 4 draw undeformed cells coloured by fragment: the lattice rebuilt from the seed
+    and the lean file's break log give the run file's pattern (no snapshots)."""
+    from shrinkwarp.figures import read_pattern
+
+    lean = tmp_path / "lean.h5"
+    assert cli.main(["lean", str(runs[0]), "-o", str(lean)]) == 0
+    for k in range(3):
+        full, slim = read_pattern(runs[0], k), read_pattern(lean, k)
+        for name in ("cell_centroid", "cell_vertex_start", "vertex_position", "cell_generator", "cell_area",
+                     "beam_cells", "beam_width", "beam_edge", "break_order"):
+            np.testing.assert_array_equal(getattr(slim, name), getattr(full, name), err_msg=name)
+        np.testing.assert_allclose(slim.break_strain, full.break_strain, rtol=1e-6)  # float32 there
+        assert (slim.radius, slim.adhesion, slim.index, slim.mode) == (full.radius, full.adhesion, full.index, full.mode)
+        assert len(full.snapshot_damage) > 0 and len(slim.snapshot_damage) == 0
+        d = 0.9 * full.final_damage
+        np.testing.assert_array_equal(slim.intact_at(d), full.intact_at(d))
+        assert slim.strain_at(d) == pytest.approx(full.strain_at(d), rel=1e-6)
+    # a cell graph that is not the run's is refused, as for the statistics
+    with h5py.File(lean, "r+") as f:
+        g = f["realisations"][sorted(f["realisations"])[1]]
+        g.attrs["lattice_topology_sha256"] = "0" * 64
+    with pytest.raises(ValueError, match="not the cell graph the run had"):
+        read_pattern(lean, 1)
+
+
+def test_make_figures_draws_patterns_from_lean_runs(runs, tmp_path):
     folder = tmp_path / "lean_only"
     folder.mkdir()
     for run in runs:
@@ -135,7 +161,8 @@ def test_make_figures_skips_patterns_of_a_lean_run(runs, tmp_path):
     text = stdout + stderr
     assert rc == 0, text
     assert "analysing 2 run file(s)" in text and "Fig. 10: wrote" in text
-    assert "Fig. 3: skipped" in text and "Fig. 4: skipped" in text and "is lean" in text
+    assert "Fig. 3: wrote" in text and "Fig. 4: wrote" in text
+    assert (tmp_path / "figs" / "fig04_adhesion_patterns.png").stat().st_size > 10_000
     stats = read_stats(next((tmp_path / "figs" / "stats").glob("*_stats.h5")))
     assert stats["attrs"]["samples"] == 5
     assert [Path(x).name for x in json.loads(stats["attrs"]["sources_json"])] == [r.name for r in runs]
