@@ -147,7 +147,7 @@ def test_compare_on_the_common_realisations(tmp_path):
     ref = base + 0.1 * rng.normal(size=(20, 1)) + 0.01 * rng.normal(size=(20, len(grid)))
     params = {"radius": 15.0, "delta": 1.0, "seed": 0, "first_sample": 0, "samples": 20}
 
-    def write(path, rows, p):
+    def write(path, rows, p, second=None):
         with h5py.File(path, "w") as f:
             f.attrs.update({"format": "shrinkwarp.stats", "format_version": 1, "complete": True, "params_json": json.dumps(p),
                             "samples": len(rows), "sources_json": '["run.h5"]', "excluded_json": "[]"})
@@ -157,6 +157,8 @@ def test_compare_on_the_common_realisations(tmp_path):
                 g[name], g[name + "_err"] = rows.mean(axis=0), rows.std(axis=0, ddof=1) / np.sqrt(len(rows))
             per = f.create_group("per_realisation")
             per["m_av"], per["m_max"] = rows, rows
+            if second is not None:  # files since 3843f67 hold <M_max^2nd> per realisation too
+                per["m_second"] = second
             c = f.create_group("critical")
             peak = peak_bootstrap(grid, rows)
             c.attrs.update({"d_c": peak["position"], "d_c_err": peak["err"]})
@@ -176,3 +178,12 @@ def test_compare_on_the_common_realisations(tmp_path):
         f.attrs["sources_json"] = '["job0.h5", "job1.h5"]'
     pooled = compare_stats(tmp_path / "ref.h5", tmp_path / "sub.h5", n_resamples=199)
     assert not pooled["paired"] and pooled["realisations"] == (20, 8) and pooled["m_av"]["p_value"] > 0.2
+    # newer files: <M_max^2nd> is recomputed on the common rows and tested like the others
+    second = 0.5 * ref
+    write(tmp_path / "ref2.h5", ref, params, second=second)
+    write(tmp_path / "sub2.h5", shifted, {**params, "samples": 8}, second=second[:8])
+    newer = compare_stats(tmp_path / "ref2.h5", tmp_path / "sub2.h5", n_resamples=199)
+    assert newer["paired"] and newer["m_second"]["max_z"] == 0 and newer["m_second"]["p_value"] == 1
+    assert newer["m_av"] == out["m_av"]
+    write(tmp_path / "sub3.h5", shifted, {**params, "samples": 8}, second=second[:8] + 0.02)
+    assert compare_stats(tmp_path / "ref2.h5", tmp_path / "sub3.h5", n_resamples=199)["m_second"]["p_value"] < 0.05

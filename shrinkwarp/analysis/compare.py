@@ -22,7 +22,8 @@ Which realisations a file holds is known from the lattice seed of each row (reco
 the run's seed, first_sample and samples). When every realisation of one file is among the
 other's (8 realisations run on the CPU against the 20 of a GPU reference, say), both are compared
 on those common realisations, paired: the curves and d_c of each side are then recomputed from
-those rows (``<M_max^2nd>``, stored per realisation only since commit 3843f67, drops out).
+those rows (``<M_max^2nd>``, stored per realisation only since commit 3843f67, drops out of
+files older than that). Each curve that both files hold per realisation gets the permutation test.
 """
 
 from __future__ import annotations
@@ -39,7 +40,11 @@ from .stats import read_stats
 __all__ = ["common_realisations", "compare_stats", "curve_test", "paired_d_c", "realisation_seeds"]
 
 CURVES = ("m_max", "m_second", "m_av")
-TESTED = ("m_max", "m_av")  # the curves stored per realisation
+
+
+def _per_realisation(stats: dict) -> tuple:
+    """The curves of ``CURVES`` that ``stats`` holds per realisation (m_second since 3843f67)."""
+    return tuple(name for name in CURVES if name in stats["per_realisation"])
 
 
 def realisation_seeds(stats: dict) -> np.ndarray | None:
@@ -91,7 +96,7 @@ def _restricted(stats: dict, rows: np.ndarray) -> dict:
     per = {name: np.asarray(v)[rows] for name, v in stats["per_realisation"].items()}
     grid = stats["curves"]["damage"]
     curves = {"damage": grid}
-    for name in TESTED:
+    for name in _per_realisation(stats):
         curves[name] = per[name].mean(axis=0)
         curves[name + "_err"] = per[name].std(axis=0, ddof=1) / np.sqrt(len(rows))
     peak = peak_bootstrap(grid[: per["m_av"].shape[1]], per["m_av"], n_boot=int(stats["critical"].get("n_boot", 200)))
@@ -193,7 +198,7 @@ def compare_stats(path_a, path_b, *, n_resamples: int = 1999) -> dict:
     out = {"points": n, "paired": paired, "realisations": (len(rows[0]),) * 2 if paired else sizes}
     for name in CURVES:
         if name not in a["curves"] or name not in b["curves"]:
-            continue  # <M_max^2nd> of a subset of realisations: only m_max and m_av are recomputed
+            continue  # <M_max^2nd> of a subset of an older file's realisations: not recomputed
         ya, yb = a["curves"][name][:n], b["curves"][name][:n]
         err = np.hypot(a["curves"][name + "_err"][:n], b["curves"][name + "_err"][:n])
         ok = err > 0
@@ -201,7 +206,7 @@ def compare_stats(path_a, path_b, *, n_resamples: int = 1999) -> dict:
         out[name] = {"max_z": float(z.max()) if z.size else float("nan"),
                      "median_z": float(np.median(z)) if z.size else float("nan"),
                      "within_2": float(np.mean(z <= 2)) if z.size else float("nan")}
-        if name in TESTED:
+        if name in _per_realisation(a) and name in _per_realisation(b):
             test = curve_test(a["per_realisation"][name], b["per_realisation"][name],  # on the common grid
                               paired=paired, n_resamples=n_resamples)
             out[name]["p_value"] = test["p_value"]
