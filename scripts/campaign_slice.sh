@@ -12,8 +12,10 @@
 # here. OUT_DIR receives jobs.tgz (jobs/, the sweep record, the logs and the fingerprints of the
 # lattices this machine builds, scripts/lattice_fingerprints.py) and lean.tar.part.NN (the
 # lean files made by this call, in parts of at most 15 MB; `cat lean.tar.part.* | tar x` restores
-# them), both before the figures, then figures.tgz (figures/ with the pooled statistics; the
-# figures stop after FIGURES_LIMIT_S seconds, default 150). The run files themselves stay. PYTHON
+# them), both before the figures, then, if FIGURES_LIMIT_S (seconds, default 0: none) is set,
+# figures.tgz (figures/ with the statistics pooled from the run files there, the figures stopped
+# after that long; the lean files analysed at home give the same, so the device's time is better
+# spent on jobs). The run files themselves stay. PYTHON
 # names the interpreter (default python3). Exit status: that of the sweep (124 when LIMIT_S cut it
 # off).
 set -u
@@ -60,8 +62,12 @@ tar czf "$out/jobs.tgz" -C "$folder" jobs "record_$stamp.json" "sweep_$stamp.log
 if [ ${#made[@]} -gt 0 ]; then
   (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tar.part."
 fi
-timeout "${FIGURES_LIMIT_S:-150}" "$python" "$root/scripts/make_figures.py" "$campaign" -o "$folder/figures" \
-  >> "$log" 2>&1
-echo "figures: exit $? after $(( $(date +%s) - t0 )) s" | tee -a "$log"
-tar czf "$out/figures.tgz" -C "$folder" figures "slice_$stamp.log" 2>/dev/null
+if [ "${FIGURES_LIMIT_S:-0}" -gt 0 ] 2>/dev/null; then
+  timeout "$FIGURES_LIMIT_S" "$python" "$root/scripts/make_figures.py" "$campaign" -o "$folder/figures" \
+    >> "$log" 2>&1
+  echo "figures: exit $? after $(( $(date +%s) - t0 )) s" | tee -a "$log"
+  tar czf "$out/figures.tgz" -C "$folder" figures "slice_$stamp.log" 2>/dev/null
+else
+  echo "figures: skipped (FIGURES_LIMIT_S=${FIGURES_LIMIT_S:-0})" | tee -a "$log"
+fi
 exit $status

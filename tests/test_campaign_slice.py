@@ -35,8 +35,9 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
     campaign.write_text(CAMPAIGN)
     out = tmp_path / "back"
     env = {**os.environ, "PYTHON": sys.executable, "FINGERPRINT_ARGS": "--radii 5 --samples 2"}
-    done = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(out)], env=env,
-                          capture_output=True, text=True, cwd=tmp_path)
+    env.pop("FIGURES_LIMIT_S", None)
+    done = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(out)],
+                          env={**env, "FIGURES_LIMIT_S": "300"}, capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "2 new lean file(s)" in done.stdout and "figures: exit 0" in done.stdout
     # what comes back: the two jobs' statistics, the pooled point, and the lean runs in parts
@@ -65,10 +66,13 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
     np.testing.assert_array_equal(mine["per_realisation"]["m_av"], there["per_realisation"]["m_av"])
     np.testing.assert_array_equal(mine["critical"]["boot_d_c"], there["critical"]["boot_d_c"])
     assert len(mine["distributions"]) == len(there["distributions"]) > 0
-    # run again: nothing left to run, nothing new to pack; the 5.0 jobs were not in the slice
+    # run again: nothing left to run, nothing new to pack; the 5.0 jobs were not in the slice; and
+    # no figures unless FIGURES_LIMIT_S asks for them
     again = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(tmp_path / "b2")],
                            env=env, capture_output=True, text=True, cwd=tmp_path)
     assert again.returncode == 0 and "0 new lean file(s)" in again.stdout
+    assert "figures: skipped" in again.stdout and not (tmp_path / "b2" / "figures.tgz").exists()
+    assert (tmp_path / "b2" / "jobs.tgz").is_file()
     assert not list((tmp_path / "b2").glob("lean.tar.part.*"))
     assert not list((tmp_path / "out").glob("tiny_adhesion5_*.h5"))
     bad = subprocess.run(["bash", str(SCRIPT), str(campaign)], env=env, capture_output=True, text=True)
