@@ -67,6 +67,10 @@ NSLOTS = 64
 # Slot s's counter is element s * COUNTER_STRIDE of the counter array: one 128-byte line each, so
 # that atomics on different slots do not queue on a shared cache line.
 COUNTER_STRIDE = 32
+# Lattice spacings taken off the withdrawal of shrunk outlines in beam_pass's opening test: the
+# float32 tolerance of ``apart`` (kernels/contact.py), so that rounding never clears a pair that
+# ``contact_forces`` would find touching.
+OUTLINE_SLACK_MARGIN = 1e-5
 
 
 def contact_list_capacity(num_beams: int) -> int:
@@ -386,6 +390,7 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         theta_th: scalar,
         compression_breaks: int,
         breaking: int,
+        outline_shrinkage: scalar,
         gear_u: wp.array2d(dtype=vec2),
         gear_phi: wp.array2d(dtype=scalar),
         pos_pred: wp.array(dtype=vec3),
@@ -415,7 +420,16 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         which moves no vertex farther than |phi_j - phi_i| r_j (r: the cell's largest vertex
         distance from its centroid). A gap larger than that proves the polygons apart, and the
         contact is zero; the same test in the frame of j (gap at phi_j, bound |phi_j - phi_i| r_i)
-        proves it as well. The broken beams that neither test clears are the candidates: beam b
+        proves it as well. Shrunk contact outlines (``outline_shrinkage`` 1) are the polygons
+        scaled about their centroids by size = 1 - eps_s: each has drawn back from the former edge,
+        and the pair is apart once gap + (1 - size) r0 . n exceeds the turn's bound (with the
+        rotation bound of the rest polygons, which is larger). eps_s is taken at this state's load
+        step, no more than the predicted state's (the outlines' size there is no larger), less
+        OUTLINE_SLACK_MARGIN; rest outlines (0) get no slack, the test as it was bit for bit. In
+        cracked R = 30 layers (d 0.22-0.41) this clears 68-86 % of the candidates that the
+        rest-outline test lists, all of them pairs the screen proves apart, and the run stays the
+        same bits (scripts/contact_census.py, docs/results/contact_census_R30_a0p08_shrunk*.json). The
+        broken beams that neither test clears are the candidates: beam b
         goes into slot b % NSLOTS of the candidate list (one integer counter per slot, so the
         candidates of a step do not queue on one atomic); ``contact_screen`` then runs in full
         warps of candidates, and ``contact_forces`` over the pairs it keeps.
@@ -453,8 +467,10 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         n = beam_edge_normal[b]
         du = vec2(pj[0] - pi[0], pj[1] - pi[1])
         turn = wp.abs(pj[2] - pi[2])
-        if (rotation_gap(r0, du, n, pi[2]) > turn * cell_radius[j]
-                or rotation_gap(r0, du, n, pj[2]) > turn * cell_radius[i]):
+        withdrawn = outline_shrinkage * sample_rate_dt[k] * scalar(sample_load_step[k]) * wp.dot(r0, n)
+        slack = wp.max(withdrawn - scalar(OUTLINE_SLACK_MARGIN), scalar(0.0))
+        if (rotation_gap(r0, du, n, pi[2]) + slack > turn * cell_radius[j]
+                or rotation_gap(r0, du, n, pj[2]) + slack > turn * cell_radius[i]):
             contact_result[b] = vec4(scalar(0.0), scalar(0.0), scalar(0.0), scalar(0.0))
             return
         slot = b % NSLOTS

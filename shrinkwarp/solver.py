@@ -129,7 +129,8 @@ class Solver:
         return [
             m.beam_cells, m.beam_rest_vector, m.beam_edge_normal, m.cell_sample, m.cell_radius,
             m.cell_beam_start, m.cell_beam_entry, active, m.sample_rate_dt, s.sample_step, s.sample_load_step,
-            c["eps_th"], c["theta_th"], c["compression_breaks"], breaking, s.gear_u, s.gear_phi, pred,
+            c["eps_th"], c["theta_th"], c["compression_breaks"], breaking, c["outline_shrinkage"], s.gear_u,
+            s.gear_phi, pred,
             self.end_link, s.beam_break_step, s.beam_break_value, s.beam_break_strain, s.beam_break_mode,
             s.sample_broken, s.sample_last_break, self.contact_result, self.contact_count, self.contact_beams,
         ]

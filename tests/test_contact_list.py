@@ -75,10 +75,11 @@ def _full_list(solver, threads, reverse=False):
     return result.numpy()
 
 
-def _opening_tests(solver):
+def _opening_tests(solver, slack=0.0):
     """NumPy (float64) evaluation of the opening tests at ``pos_pred[0]``: (old, new) masks of the
     beams they clear. old: the crack opening du . n against |phi_i| r_i + |phi_j| r_j; new: the
-    gap in the turned frame of i or of j against |phi_j - phi_i| r_j (resp. r_i)."""
+    gap in the turned frame of i or of j, plus ``slack`` (per beam: the withdrawal of shrunk
+    outlines), against |phi_j - phi_i| r_j (resp. r_i)."""
     m = solver.model
     cells = m.beam_cells.numpy()
     r0 = m.beam_rest_vector.numpy().astype(np.float64)
@@ -97,7 +98,7 @@ def _opening_tests(solver):
 
     old = (du * n).sum(axis=1) > np.abs(phi_i) * radius[i] + np.abs(phi_j) * radius[j]
     turn = np.abs(phi_j - phi_i)
-    new = (gap(phi_i) > turn * radius[j]) | (gap(phi_j) > turn * radius[i])
+    new = (gap(phi_i) + slack > turn * radius[j]) | (gap(phi_j) + slack > turn * radius[i])
     return old, new
 
 
@@ -168,6 +169,42 @@ def test_small_lattices(device, radius):
     solver.step()
     np.testing.assert_array_equal(solver.contact_result.numpy(), _full_list(solver, 1))
     assert solver.contact_count.numpy().sum() == (~_opening_tests(solver)[1]).sum()  # padding stays 0
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+@pytest.mark.parametrize("state", ["random", "large_turns"])
+def test_shrunk_outlines_clear_more_and_drop_no_touching_pair(device, precision, state):
+    """Shrunk outlines (the default) have drawn back from the former edge by (1 - size) r0 . n:
+    ``beam_pass`` clears the pairs whose gap plus that withdrawal beats the turn's bound, many more
+    than the rest-outline test, and none that ``contact_forces`` finds touching at that size."""
+    solver = make_solver(6.0, device=device, precision=precision)
+    assert solver.model.params.contact_outlines == "shrunk"
+    _all_broken(solver)
+    _random_state(solver, **STATES[state])
+    m = solver.model
+    rate_dt = float(m.sample_rate_dt.numpy()[0])
+    load = int(0.03 / rate_dt)  # a shrinkage of 3 %, where d = 0.4 lies at the default rate
+    solver.state.sample_load_step.assign(np.full(m.num_samples, load, dtype=np.int32))
+    solver._beam_pass(0)  # the lists and contacts of the state as it is: beam_pass, screen, forces
+    listed = solver.contact_result.numpy()
+    full = _full_list(solver, solver._contact_threads)  # every broken beam, the same outline size
+    touching = np.any(full != 0, axis=1)
+    np.testing.assert_array_equal(listed, full)
+    r0 = m.beam_rest_vector.numpy().astype(np.float64)
+    n = m.beam_edge_normal.numpy().astype(np.float64)
+    slack = np.maximum(rate_dt * load * (r0 * n).sum(axis=1) - 1e-5, 0.0)
+    _, rest = _opening_tests(solver)
+    _, shrunk = _opening_tests(solver, slack)
+    assert touching.sum() > 10 and not (shrunk & touching).any()
+    assert (shrunk & ~rest).sum() > 0.1 * (~rest).sum() and not (rest & ~shrunk).any()  # (36 of 240 at large turns)
+    counters = solver.contact_count.numpy()[::COUNTER_STRIDE]
+    if precision == "float64":  # (float32 may round a tie the other way)
+        cap = contact_list_capacity(m.num_beams)
+        beams = solver.contact_beams.numpy()
+        listed_beams = np.concatenate([beams[k * cap : k * cap + c] for k, c in enumerate(counters)])
+        np.testing.assert_array_equal(np.sort(listed_beams), np.flatnonzero(~shrunk))
+    else:
+        assert abs(int(counters.sum()) - int((~shrunk).sum())) <= 2
 
 
 def _screen(solver, threads, reverse=False):
@@ -263,7 +300,7 @@ def test_screened_run_equals_unscreened(device, precision):
         plain.simulate(10)
         touching = max(touching, int(np.any(solver.contact_result.numpy() != 0, axis=1).sum()))
         cleared = max(cleared, int(solver.contact_count.numpy().sum() - solver.touch_count.numpy().sum()))
-    assert touching >= 5 and cleared > 50  # (18 and 211 on the CPU)
+    assert touching >= 5 and cleared > 20  # (18 and 43 on the CPU; 211 before beam_pass gave shrunk outlines their slack)
     a, b = solver.state_arrays(), plain.state_arrays()
     assert all(np.array_equal(a[k], b[k]) for k in a)
     assert not np.array_equal(a["gear_u"], start["gear_u"])
