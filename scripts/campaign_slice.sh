@@ -8,14 +8,14 @@
 # cut off resumes from its checkpoint when the slice is run again on the same machine), then every
 # finished job's statistics file (`shrinkwarp analyze RUN -o jobs/RUN_stats.h5`) and lean run file
 # (`shrinkwarp lean`: its break logs, a few percent of the run file) are made next to the
-# campaign's output folder, and `scripts/make_figures.py` pools the grid points whose run files are
-# here. OUT_DIR receives jobs.tgz (jobs/, the sweep record, the logs and the fingerprints of the
-# lattices this machine builds, scripts/lattice_fingerprints.py) and lean.tar.part.NN (the
-# lean files made by this call, in parts of at most 15 MB; `cat lean.tar.part.* | tar x` restores
-# them), both before the figures, then, if FIGURES_LIMIT_S (seconds, default 0: none) is set,
-# figures.tgz (figures/ with the statistics pooled from the run files there, the figures stopped
-# after that long; the lean files analysed at home give the same, so the device's time is better
-# spent on jobs). The run files themselves stay. PYTHON
+# campaign's output folder. OUT_DIR receives jobs.tgz (jobs/, the sweep record, the logs and the
+# fingerprints of the lattices this machine builds, scripts/lattice_fingerprints.py) and
+# lean.tar.part.NN (the lean files made by this call, in parts of at most 15 MB; `cat
+# lean.tar.part.* | tar x` restores them), then, only if FIGURES_LIMIT_S is a positive whole number
+# of seconds (default 0: no figures; anything else is refused with a message), figures.tgz:
+# `scripts/make_figures.py` pools the grid points whose run files are here into figures/, stopped
+# after that long (the lean files analysed at home give the same statistics and patterns, so the
+# device's time is better spent on jobs). The run files themselves stay. PYTHON
 # names the interpreter (default python3). Exit status: that of the sweep (124 when LIMIT_S cut it
 # off).
 set -u
@@ -62,8 +62,13 @@ tar czf "$out/jobs.tgz" -C "$folder" jobs "record_$stamp.json" "sweep_$stamp.log
 if [ ${#made[@]} -gt 0 ]; then
   (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tar.part."
 fi
-if [ "${FIGURES_LIMIT_S:-0}" -gt 0 ] 2>/dev/null; then
-  timeout "$FIGURES_LIMIT_S" "$python" "$root/scripts/make_figures.py" "$campaign" -o "$folder/figures" \
+figures_limit=${FIGURES_LIMIT_S:-0}
+if ! [[ $figures_limit =~ ^[0-9]+$ ]]; then
+  echo "campaign_slice: FIGURES_LIMIT_S must be whole seconds, got '$figures_limit': no figures" | tee -a "$log" >&2
+  figures_limit=0
+fi
+if (( 10#$figures_limit > 0 )); then
+  timeout "$(( 10#$figures_limit ))" "$python" "$root/scripts/make_figures.py" "$campaign" -o "$folder/figures" \
     >> "$log" 2>&1
   echo "figures: exit $? after $(( $(date +%s) - t0 )) s" | tee -a "$log"
   tar czf "$out/figures.tgz" -C "$folder" figures "slice_$stamp.log" 2>/dev/null

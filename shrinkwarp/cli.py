@@ -540,6 +540,7 @@ def _cmd_sweep(args) -> int:
         total = seconds = 0.0
         left = []  # the jobs to run (each file is opened once)
         refused = 0  # ... of which with a checkpoint that will not resume
+        counted = 0  # jobs done elsewhere (--done)
         for job in jobs:
             p = job.params
             done = is_complete(job.path)
@@ -547,7 +548,12 @@ def _cmd_sweep(args) -> int:
             if not done and job.name in elsewhere:
                 stats, stale = elsewhere[job.name]
                 done = not stale
-                state = (f"stale elsewhere: {stats} has {stale}" if stale else f"done elsewhere: {stats}")
+                counted += done
+                state = f"done elsewhere: {stats}"
+                if stale:  # it runs here: whether from a checkpoint, as for any job to run
+                    todo, fails = _to_do(job)
+                    refused += fails
+                    state = f"stale elsewhere: {stats} has {stale}; {todo}"
             elif stale or done:
                 state = f"stale: {stale}" if stale else "done"
             else:
@@ -566,7 +572,6 @@ def _cmd_sweep(args) -> int:
                   f"{p.first_sample}..{p.first_sample + p.samples - 1} on {p.device}, ~{cost:.2g} cell-steps{eta} "
                   f"-> {job.path} [{state}]")
         summary = f"{len(jobs)} jobs, {len(left)} to run, ~{total:.3g} cell-steps"
-        counted = sum(1 for j in jobs if j.name in elsewhere and not elsewhere[j.name][1] and not is_complete(j.path))
         if counted:
             summary = summary.replace(" to run,", f" to run ({counted} done elsewhere, by --done),", 1)
         if refused:

@@ -266,13 +266,20 @@ def stale_reason(job: Job) -> str | None:
 def done_elsewhere(jobs: list[Job], places) -> dict[str, tuple[Path, str]]:
     """For ``--dry-run --done``: the jobs whose runs have statistics in ``places`` (statistics files,
     or folders whose ``*_stats.h5`` count), i.e. that ran on a machine whose run files are gone.
-    A statistics file covers a job when its ``sources_json`` names the job's run file (``analyze``
-    of the run, or of its lean file, which keeps the name; ``pool`` keeps its members' sources).
-    Returns {job name: (statistics file, '' or the parameters in which the file's system differs
-    from the job's, in words)}; the realisation batch, device and chunk length do not count."""
+
+    A statistics file covers a job when its sources (``sources_json``, or ``source`` in older
+    files) name the job's run file (``analyze`` of the run, or of its lean file, which keeps the
+    name; ``pool`` keeps its members' sources), it holds the job's realisations (by lattice seed;
+    those it left out as diverged count as held; files without seeds by their saved batch), it is
+    of a simulation and its system is the job's: the parameters but the realisation batch, device
+    and chunk length, and the dynamic solver's version where the file records it (statistics
+    written since 2026-12-24; older ones cannot tell). Returns {job name: (statistics file, ''
+    or why the file does not cover the job, in words)}; where several files name a job, one that
+    covers it wins over one that does not, whatever their order."""
     from .analysis.load import JOB_PARAMS
     from .analysis.stats import STATS_FORMAT
     from .io import RunFileError, attr_text, open_checked
+    from .run import lattice_seed
 
     files = []
     for place in map(Path, places):
@@ -287,16 +294,46 @@ def done_elsewhere(jobs: list[Job], places) -> dict[str, tuple[Path, str]]:
     for path in files:
         try:
             with open_checked(path, STATS_FORMAT, "statistics") as f:
-                sources = json.loads(attr_text(f.attrs.get("sources_json", "[]")))
-                saved = json.loads(attr_text(f.attrs.get("params_json", "{}")))
-        except (RunFileError, ValueError) as err:
-            raise ParameterError("--done", "readable statistics files", str(err)) from None
+                a = f.attrs
+                sources = (json.loads(attr_text(a["sources_json"])) if "sources_json" in a
+                           else [attr_text(a["source"])] if "source" in a else [])
+                saved = json.loads(attr_text(a.get("params_json", "{}")))
+                mode = attr_text(a.get("source_mode", "simulation"))
+                version = {"solver_version": a["solver_version"]} if "solver_version" in a else {}
+                excluded = json.loads(attr_text(a.get("excluded_json", "[]")))
+                per = f.get("per_realisation")
+                seeds = ({int(x) for x in per["lattice_seed"][()]}
+                         if per is not None and "lattice_seed" in per else None)
+        except (RunFileError, ValueError, KeyError) as err:
+            raise ParameterError("--done", "readable statistics files", f"{path}: {err}") from None
+        if not isinstance(sources, list) or not all(isinstance(x, str) for x in sources):
+            raise ParameterError("--done", "statistics files whose sources_json is a list of paths", str(path))
         for source in sources:
             job = by_name.get(Path(source).name)
-            if job is None or job.name in out:
+            if job is None:
                 continue
-            differ = {k: v for k, v in job.params.differences(saved).items() if k not in JOB_PARAMS}
-            out[job.name] = (path, describe_differences(differ, there="there", here="in the campaign"))
+            p = job.params
+            why = []
+            if mode != "simulation":
+                why.append(f"mode {mode!r}")
+            differ = {k: v for k, v in p.differences(saved, **version).items() if k not in JOB_PARAMS}
+            if differ:
+                why.append(describe_differences(differ, there="there", here="in the campaign"))
+            if seeds is not None:
+                # a pooled file names its diverged realisations "source:name", a single run's "name"
+                left_out = sum(1 for e in excluded
+                               if len(sources) == 1 or Path(str(e).rpartition(":")[0]).name == Path(source).name)
+                wanted = {lattice_seed(p.seed, p.first_sample + k) for k in range(p.samples)}
+                missing = len(wanted - seeds) - left_out
+            else:  # an older file: its saved batch, if it is one run's
+                first, count = int(saved.get("first_sample", 0)), int(saved.get("samples", 0))
+                held = len(sources) > 1 or (first <= p.first_sample and p.first_sample + p.samples <= first + count)
+                missing = 0 if held else p.samples
+            if missing > 0:
+                why.append(f"{missing} of the job's {p.samples} realisations missing")
+            reason = "; ".join(why)
+            if job.name not in out or (out[job.name][1] and not reason):
+                out[job.name] = (path, reason)
     return out
 
 

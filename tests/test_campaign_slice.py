@@ -73,6 +73,12 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
     assert again.returncode == 0 and "0 new lean file(s)" in again.stdout
     assert "figures: skipped" in again.stdout and not (tmp_path / "b2" / "figures.tgz").exists()
     assert (tmp_path / "b2" / "jobs.tgz").is_file()
+    for value in ("", "0", "2m", "150 "):  # whole seconds only; anything else is said, not half-run
+        other = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(tmp_path / "b3")],
+                               env={**env, "FIGURES_LIMIT_S": value}, capture_output=True, text=True, cwd=tmp_path)
+        assert other.returncode == 0 and "figures: skipped" in other.stdout, value
+        assert ("must be whole seconds" in other.stderr) == (value not in ("", "0")), value
+        assert not (tmp_path / "b3" / "figures.tgz").exists()
     assert not list((tmp_path / "b2").glob("lean.tar.part.*"))
     assert not list((tmp_path / "out").glob("tiny_adhesion5_*.h5"))
     bad = subprocess.run(["bash", str(SCRIPT), str(campaign)], env=env, capture_output=True, text=True)

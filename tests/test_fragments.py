@@ -80,3 +80,21 @@ def test_at_and_labels_at_damage():
 def test_bad_break_order():
     with pytest.raises(ValueError, match="distinct"):
         fragment_history(np.array([[0, 1]]), np.ones(2), [0, 0])
+
+
+def test_m_av_does_not_depend_on_the_cell_numbering():
+    """The same layer with its cells numbered otherwise gives M_av in the same bits: its sums are
+    correctly rounded (math.fsum), as they must be for a lean file analysed on another machine to
+    give the statistics of the run (np.dot's BLAS kernel, used before, rounds by processor and by
+    order: 5e-16 apart here)."""
+    rng = np.random.default_rng(7)
+    n = 2000
+    beam_cells = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)  # a chain
+    mass = rng.uniform(0.5, 1.5, n)
+    order = rng.permutation(n - 1)
+    perm = rng.permutation(n)  # new cell k is old cell perm[k]
+    new_of_old = np.argsort(perm)
+    a = fragment_history(beam_cells, mass, order)
+    b = fragment_history(np.sort(new_of_old[beam_cells], axis=1), mass[perm], order)
+    assert np.array_equal(a.m_max, b.m_max) and np.array_equal(a.n_fragments, b.n_fragments)
+    assert np.array_equal(a.m_av, b.m_av)

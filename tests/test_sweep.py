@@ -233,12 +233,14 @@ def test_dry_run_counts_jobs_done_elsewhere(campaign, capsys, tmp_path):
 
     jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)
 
-    def stats(path, sources, **changed):  # what done_elsewhere reads of a statistics file
+    def stats(path, sources, *, seeds=None, attrs=(), **changed):  # what done_elsewhere reads of one
         params = {**jobs[0].params.to_dict(), "samples": 4, "first_sample": 0, "device": "cuda:0", **changed}
         path.parent.mkdir(parents=True, exist_ok=True)
         with h5py.File(path, "w") as f:
             f.attrs.update({"format": STATS_FORMAT, "complete": True, "sources_json": json.dumps(sources),
-                            "params_json": json.dumps(params)})
+                            "params_json": json.dumps(params), **dict(attrs)})
+            if seeds is not None:
+                f.create_group("per_realisation")["lattice_seed"] = np.asarray(seeds, dtype=np.int64)
         return path
 
     # a grid point pooled from its two jobs (lean files keep the run files' names), and a job of
@@ -269,6 +271,35 @@ def test_dry_run_counts_jobs_done_elsewhere(campaign, capsys, tmp_path):
         assert code == 2 and "--done" in out.err and str(bad) in out.err
     assert cli.main(["sweep", str(campaign), "--done", str(pooled)]) == 2  # a dry run's option only
     assert "--dry-run beside it" in capsys.readouterr().err
+
+    # which realisations a file holds (by lattice seed): the name s00000 means other realisations
+    # under another job size, so a file of realisations 0-1 does not cover a job of 0-3 ...
+    from shrinkwarp.run import lattice_seed
+
+    seeds = [lattice_seed(0, k) for k in range(4)]
+    part = stats(tmp_path / "part" / "t_radius5_stats.h5", ["t_radius5_s00000.h5"], seeds=seeds[:1])
+    code, out = dry("--done", str(part))
+    assert "[stale elsewhere: " in out.out.splitlines()[0] and "1 of the job's 2 realisations missing" in out.out
+    # ... unless the one missing diverged and was left out; and a covering file wins over a stale
+    # one, whatever their order; a percolation run's statistics or another solver's cover nothing
+    diverged = stats(tmp_path / "div" / "t_radius5_stats.h5", ["t_radius5_s00000.h5"], seeds=seeds[:1],
+                     attrs={"excluded_json": json.dumps(["realisation_00001"])})
+    assert dry("--done", str(diverged))[1].out.splitlines()[0].endswith(f"[done elsewhere: {diverged}]")
+    for order in ((part, pooled), (pooled, part)):
+        code, out = dry(*[a for f in order for a in ("--done", str(f))])
+        assert out.out.splitlines()[0].endswith(f"[done elsewhere: {pooled}]"), order
+    perc = stats(tmp_path / "perc" / "t_radius5_stats.h5", ["t_radius5_s00000.h5"], attrs={"source_mode": "percolation"})
+    assert "has mode 'percolation'" in dry("--done", str(perc))[1].out.splitlines()[0]
+    other = stats(tmp_path / "other" / "t_radius5_stats.h5", ["t_radius5_s00000.h5"],
+                  attrs={"solver_version": DYNAMIC_SOLVER_VERSION + 1})
+    assert f"solver_version {DYNAMIC_SOLVER_VERSION + 1} there" in dry("--done", str(other))[1].out.splitlines()[0]
+    # a job that runs again shows, as any job to run, whether its checkpoint will resume
+    job = jobs[0]
+    job.path.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint_path(job.path).write_bytes(b"not a checkpoint")
+    code, out = dry("--done", str(part))
+    assert "[stale elsewhere: " in out.out and "its checkpoint will not resume" in out.out.splitlines()[0]
+    assert "1 with a checkpoint that will not resume" in out.out.splitlines()[-1]
 
 
 def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
@@ -341,15 +372,18 @@ def test_paper_campaign_expands():
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
     jobs = expand_jobs(load_campaign(path), root=path.parent)
-    # jobs of 25, but the five R = 30 and five R = 60 points not run in jobs of 25 (one job of 100 each)
-    assert len(jobs) == 4 * 8 * 4 - 10 * 3
+    # jobs of 25, but the R = 30 and 60 points not run in jobs of 25: R = 30 at 8e-3, 0.02 and 0.3
+    # in one job of 100, R = 30 at 1e-3, 1.6e-3 and R = 60 at those and 8e-3, 0.02, 0.3 in two of 50
+    assert len(jobs) == 4 * 8 * 4 - 3 * 3 - 7 * 2
     assert {j.params.radius for j in jobs} == {30, 60, 90, 120}
     for radius in (30, 60, 90, 120):
         for adhesion in (0.001, 0.0016, 0.008, 0.02, 0.08, 0.3, 1.0, 5.0):
             point = [j.params for j in jobs if j.params.radius == radius and j.params.adhesion == adhesion]
             assert sum(p.samples for p in point) == 100
-            whole = radius in (30, 60) and adhesion not in (0.08, 1.0, 5.0)
-            assert [p.samples for p in point] == ([100] if whole else [25] * 4), (radius, adhesion)
+            whole = radius == 30 and adhesion in (0.008, 0.02, 0.3)
+            halves = (radius == 30 and adhesion in (0.001, 0.0016)) or (radius == 60 and adhesion not in (0.08, 1.0, 5.0))
+            expected = [100] if whole else [50, 50] if halves else [25] * 4
+            assert [p.samples for p in point] == expected, (radius, adhesion)
 
 
 def test_overrides_set_parameters_of_matching_points(tmp_path):

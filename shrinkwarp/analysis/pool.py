@@ -10,8 +10,8 @@ given, which must be the order of the run files, i.e. of the jobs, and drawn by 
 seed 0, analyze's). The root attributes differ where they describe the files (sources, the pooled
 statistics files). What pooling needs: every file holds each curve of ``CURVES`` per realisation
 (files written since commit 3843f67 of 2026-12-24), the same damage step and bootstrap size, the
-same system (parameters but the job's batch, ``JOB_PARAMS``) and no realisation twice (by lattice
-seed). The pooled damage grid is the shortest of the files' grids, which is the one of all
+same system (parameters but the job's batch, ``JOB_PARAMS``; the dynamic solver's version where
+the files record it, since 2026-12-24) and no realisation twice (by lattice seed). The pooled damage grid is the shortest of the files' grids, which is the one of all
 realisations together (it runs to the smallest final damage of the ensemble).
 
 p(m) does not pool: it is taken at 0.5, 1 and 1.5 d_c of the pooled ensemble, and only the run
@@ -88,6 +88,11 @@ def pool_stats(paths) -> dict:
                 raise RunFileError(f"{path}: the realisation of lattice seed {int(seed)} is also in {seen[int(seed)]}; "
                                    "a realisation would count twice")
             seen[int(seed)] = path
+    # the dynamic solver's version, where the files record it (statistics since 2026-12-24)
+    versions = {int(s["attrs"]["solver_version"]) for s in files if "solver_version" in s["attrs"]}
+    if len(versions) > 1:
+        raise RunFileError(f"{', '.join(map(str, paths))}: runs of dynamic solver versions {sorted(versions)}; "
+                           "only the statistics of one solver can be pooled")
     g = min(len(s["curves"]["damage"]) for s in files)
     grid = first["curves"]["damage"][:g]
     for path, stats in zip(paths, files):
@@ -104,7 +109,7 @@ def pool_stats(paths) -> dict:
     if all("strain" in s["per_realisation"] for s in files):
         records["strain"] = np.concatenate([s["per_realisation"]["strain"][:, :g] for s in files])
     return {"damage": grid, "curves": curves, "critical": critical, "records": records, "files": files,
-            "paths": paths, "step": step}
+            "paths": paths, "step": step, "solver_version": versions.pop() if versions else None}
 
 
 def write_pooled_stats(paths, output) -> dict:
@@ -145,6 +150,8 @@ def write_pooled_stats(paths, output) -> dict:
         f.attrs["sources_relative_to"] = "statistics folder"
         f.attrs["pooled_from_json"] = json.dumps([p.name for p in pooled["paths"]])
         f.attrs["source_mode"] = attr_text(first.get("source_mode", "simulation"))
+        if pooled["solver_version"] is not None:
+            f.attrs["solver_version"] = pooled["solver_version"]
         f.attrs["params_json"] = json.dumps(params, sort_keys=True)
         for key in ("radius", "adhesion", "delta"):
             f.attrs[key] = params.get(key, np.nan)

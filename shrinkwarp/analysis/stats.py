@@ -252,6 +252,8 @@ def write_stats(analysis: Analysis, path, *, relative_sources: bool = True) -> P
         if relative_sources:
             f.attrs["sources_relative_to"] = "statistics folder"
         f.attrs["source_mode"] = run.attrs.get("mode", "simulation")
+        if "solver_version" in run.attrs:  # the dynamic solver's (sweep --dry-run --done compares it)
+            f.attrs["solver_version"] = int(run.attrs["solver_version"])
         f.attrs["params_json"] = json.dumps(run.params, sort_keys=True)
         for key in ("radius", "adhesion", "delta"):
             f.attrs[key] = run.params.get(key, np.nan)
