@@ -8,8 +8,9 @@ needed and the cost is n_i * n_j edge tests. The points where an edge of cell i 
 cell j are the crossings of the two outlines; when there are exactly two, the contact normal is
 perpendicular to the chord through them.
 
-With the outlines of the shrunk material most broken beams whose cells may touch do not (1-10 % of
-the candidates overlap in R = 30 layers at d = 0.2-0.4; with rest outlines 50-72 %): ``apart`` is
+With the outlines of the shrunk material most broken beams whose cells may touch do not (8-31 % of
+the candidates of ``beam_pass`` overlap in R = 30 layers at d = 0.2-0.4, 1-10 % before it gave
+shrunk outlines their withdrawal; with rest outlines 50-72 %): ``apart`` is
 the cheap separating-axis test that ``contact_force`` starts with, on its own, so that a kernel can
 sort out the pairs that need the edge clipping before any thread does it (a warp runs as long as
 its slowest thread).

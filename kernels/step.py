@@ -69,7 +69,11 @@ NSLOTS = 64
 COUNTER_STRIDE = 32
 # Lattice spacings taken off the withdrawal of shrunk outlines in beam_pass's opening test: the
 # float32 tolerance of ``apart`` (kernels/contact.py), so that rounding never clears a pair that
-# ``contact_forces`` would find touching.
+# ``contact_forces`` would find touching. It is absolute, and contact_forces rounds at the size of
+# the cells' displacements (it works in a frame that moves with neither cell): about 1e-6 lattice
+# spacings at |u| ~ 8-16, 4e-6 at 32-64. The edge of a layer moves by about R eps (R = 120 at the
+# weak rows' eps_max 0.1: 12, a factor of 10 below the margin). A review placed pairs at the
+# threshold under common shifts up to 75 and found no cleared pair touching.
 OUTLINE_SLACK_MARGIN = 1e-5
 
 
@@ -426,8 +430,8 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         rotation bound of the rest polygons, which is larger). eps_s is taken at this state's load
         step, no more than the predicted state's (the outlines' size there is no larger), less
         OUTLINE_SLACK_MARGIN; rest outlines (0) get no slack, the test as it was bit for bit. In
-        cracked R = 30 layers (d 0.22-0.41) this clears 68-86 % of the candidates that the
-        rest-outline test lists, all of them pairs the screen proves apart, and the run stays the
+        cracked R = 30 layers (d 0.22-0.41) this clears 68-86 % of the candidates that the same test
+        without the slack lists, all of them pairs the screen proves apart, and the run stays the
         same bits (scripts/contact_census.py, docs/results/contact_census_R30_a0p08_shrunk*.json). The
         broken beams that neither test clears are the candidates: beam b
         goes into slot b % NSLOTS of the candidate list (one integer counter per slot, so the
@@ -558,8 +562,9 @@ def make_step_kernels(scalar, step_cells_max_registers=None, contact_forces_max_
         to the list of pairs that may touch (``touch_count`` / ``touch_beams``, the layout of the
         candidate list: beam b in slot b % NSLOTS), which ``contact_forces`` then evaluates.
 
-        With the default shrunk outlines few candidates touch (1-10 % of them in an R = 30 layer
-        between d = 0.2 and 0.4; 50-72 % with rest outlines), and a warp that evaluates the contact
+        With the default shrunk outlines few candidates touch (8-31 % of them in an R = 30 layer
+        between d = 0.2 and 0.4, 1-10 % before ``beam_pass`` gave shrunk outlines their withdrawal;
+        50-72 % with rest outlines), and a warp that evaluates the contact
         of one of its candidates waits for its n_i * n_j edge clipping whatever the others do:
         sorting them out first lets the clipping run in warps of kept pairs, full where a slot
         keeps 32 or more (a large ensemble; a single layer keeps a few per slot). The same thread

@@ -207,6 +207,65 @@ def test_shrunk_outlines_clear_more_and_drop_no_touching_pair(device, precision,
         assert abs(int(counters.sum()) - int((~shrunk).sum())) <= 2
 
 
+def _matching(cells):
+    """Beams no two of which share a cell (greedy), so that each pair can be placed on its own."""
+    used, chosen = set(), []
+    for b, (i, j) in enumerate(cells):
+        if i not in used and j not in used:
+            used.update((int(i), int(j)))
+            chosen.append(b)
+    return np.array(chosen)
+
+
+@pytest.mark.parametrize("hold", [0, 5])
+def test_outline_slack_is_the_faces_withdrawal(device, hold):
+    """Pin the slack by physics, not by a copy of its formula: cell j of each beam of a matching is
+    moved towards i along the former edge normal by t (no turns). The shrunk faces are then
+    eps_cf r0.n - t apart (eps_cf: the outlines' shrinkage where contact_forces evaluates them,
+    the next load step, or this one while the shrinkage is held). beam_pass must clear the pair for
+    t just below eps r0.n - 1e-5 (eps at this load step) and list it, with a contact, once the faces
+    overlap by 1e-4; rest outlines get no slack. Beams whose |r0| exceeds r0.n by more than 0.4 %
+    (here by up to 11 %) would then be cleared touching under a withdrawal of eps |r0| (an easy
+    slip), or of anything else 1e-4 larger than eps r0.n."""
+    solver = make_solver(10.0, device=device, precision="float32", delta=1.0, hold_steps=hold)
+    m = solver.model
+    _all_broken(solver)
+    cells = m.beam_cells.numpy()
+    n = m.beam_edge_normal.numpy().astype(np.float64)
+    r0 = m.beam_rest_vector.numpy().astype(np.float64)
+    r0n = (r0 * n).sum(axis=1)
+    chosen = _matching(cells)
+    assert (np.linalg.norm(r0[chosen], axis=1) / r0n[chosen]).max() > 1.05
+    rate_dt = float(m.sample_rate_dt.numpy()[0])
+    load = int(0.03 / rate_dt)
+    eps_cf = rate_dt * (load if hold else load + 1)
+    cap = contact_list_capacity(m.num_beams)
+
+    def place(t):  # the beams of the matching closed by t, with the outlines of ``solver``
+        u = np.zeros((m.num_cells, 2))
+        u[cells[chosen, 1]] -= t[chosen, None] * n[chosen]
+        set_state(solver, u, np.zeros(m.num_cells), load_step=load)
+        solver.state.sample_last_break.assign(np.zeros(m.num_samples, dtype=np.int32))  # held if hold > 0
+        solver._beam_pass(0)
+        counts = solver.contact_count.numpy()[::COUNTER_STRIDE]
+        beams = solver.contact_beams.numpy()
+        listed = np.concatenate([beams[k * cap : k * cap + c] for k, c in enumerate(counts)])
+        return np.isin(chosen, listed), np.any(solver.contact_result.numpy()[chosen] != 0, axis=1)
+
+    threshold = rate_dt * load * r0n - 1e-5
+    listed, _ = place(threshold - 1e-6)
+    assert not listed.any()  # apart by the slack
+    listed, touching = place(threshold + 2e-6)
+    assert listed.all()  # no longer provably apart
+    listed, touching = place(eps_cf * r0n + 1e-4)
+    assert listed.all() and touching.all()  # the faces overlap: listed, with a contact
+    rest = make_solver(10.0, device=device, precision="float32", delta=1.0, hold_steps=hold, contact_outlines="rest")
+    _all_broken(rest)
+    solver = rest
+    listed, _ = place(threshold - 1e-6)
+    assert listed.all()  # rest outlines: the slack is zero at any load step
+
+
 def _screen(solver, threads, reverse=False):
     """``contact_screen`` over a list of every broken beam at ``pos_pred[0]``: (the beams it keeps,
     the beams it gave a zero contact)."""
