@@ -11,8 +11,9 @@ seed 0, analyze's). The root attributes differ where they describe the files (so
 statistics files). What pooling needs: every file holds each curve of ``CURVES`` per realisation
 (files written since commit 3843f67 of 2026-12-24), the same damage step and bootstrap size, the
 same system (parameters but the job's batch, ``JOB_PARAMS``; the dynamic solver's version where
-the files record it, since 2026-12-24) and no realisation twice (by lattice seed). The pooled damage grid is the shortest of the files' grids, which is the one of all
-realisations together (it runs to the smallest final damage of the ensemble).
+the files record it, since 2026-12-24) and no realisation twice (by lattice seed). The pooled
+damage grid is the shortest of the files' grids, which is the one of all realisations together
+(it runs to the smallest final damage of the ensemble).
 
 p(m) does not pool: it is taken at 0.5, 1 and 1.5 d_c of the pooled ensemble, and only the run
 files hold the fragments there. A pooled file has no distributions; its attribute
