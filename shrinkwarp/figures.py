@@ -346,14 +346,13 @@ def read_pattern(path, realisation: int = 0) -> Pattern:
             return default
 
         if f.attrs.get("lean", False):
-            from .lean import load_lattice_arrays, rebuild_lattices
+            from .lean import rebuilt_lattice
 
-            rebuilt = rebuild_lattices(path, dict(f.attrs), [g])[g.name]
-            beam_cells, cell_area = load_lattice_arrays(path, g, rebuilt)
+            rebuilt = rebuilt_lattice(path, dict(f.attrs), g)
             geometry = {name: getattr(rebuilt, name) for name in
                         ("cell_centroid", "cell_vertex_start", "vertex_position", "cell_generator", "beam_width",
-                         "beam_edge")}
-            geometry.update(cell_area=cell_area, beam_cells=beam_cells)
+                         "beam_edge", "beam_cells")}
+            geometry["cell_area"] = lat["cell_area"][()]  # the run's areas, as the statistics take them
         else:
             geometry = {name: read(lat, name) for name in
                         ("cell_centroid", "cell_vertex_start", "vertex_position", "cell_generator", "cell_area",

@@ -31,7 +31,8 @@ import numpy as np
 
 from .io import FORMAT, FORMAT_VERSION, RunFileError, atomic_h5, attr_text, open_run
 
-__all__ = ["LEAN_ATTR", "write_lean", "is_lean", "lattice_fingerprint", "rebuild_lattices", "load_lattice_arrays"]
+__all__ = ["LEAN_ATTR", "write_lean", "is_lean", "lattice_fingerprint", "rebuild_lattices", "load_lattice_arrays",
+           "rebuilt_lattice"]
 
 LEAN_ATTR = "lean"  # root attribute of a lean file (True)
 
@@ -114,3 +115,11 @@ def load_lattice_arrays(path, group, lattice) -> tuple[np.ndarray, np.ndarray]:
         raise RunFileError(f"{path}: {group.name}: the lattice rebuilt here from seed {int(a['lattice_seed'])} has "
                            "not the cell graph the run had (another NumPy or SciPy?); analyse the full run file")
     return beam_cells, cell_area
+
+
+def rebuilt_lattice(path, root_attrs: dict, group):
+    """The lattice of one realisation ``group`` of a lean file, rebuilt from its seed and refused
+    unless its cell graph is the run's (``load_lattice_arrays``): the polygons of its pictures."""
+    lattice = rebuild_lattices(path, root_attrs, [group])[group.name]
+    load_lattice_arrays(path, group, lattice)
+    return lattice

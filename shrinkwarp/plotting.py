@@ -86,7 +86,7 @@ def plot_analysis(analysis, prefix) -> list:
 
     from .analysis.fragments import labels_at_damage
     from .io import open_run
-    from .lean import is_lean
+    from .lean import is_lean, rebuilt_lattice
 
     prefix = str(prefix)
     c, crit, run = analysis.curves, analysis.critical, analysis.run
@@ -153,18 +153,15 @@ def plot_analysis(analysis, prefix) -> list:
     # at d_c, or (no peak inside the grid: d_c is NaN) at the end of the grid
     at, where = (crit.d_c, "d_c") if np.isfinite(crit.d_c) else (float(c.damage[-1]), "d (no d_c)")
     labels = labels_at_damage(real["beam_cells"], real["break_order"], len(real["cell_area"]), at)
-    if is_lean(run.attrs):  # no lattice in the file: rebuilt from the realisation's seed (shrinkwarp.lean)
-        from .lattice import build_lattice
-
-        lattice = build_lattice(float(run.params["radius"]), delta=float(run.params.get("delta", 1.0)),
-                                seed=int(real["attrs"]["lattice_seed"]))
-        polys = deformed_polygons(np.asarray(lattice.cell_centroid), np.asarray(lattice.cell_vertex_start),
-                                  np.asarray(lattice.vertex_position))
-    else:
-        with open_run(real["path"]) as f:
-            lat = f["realisations"][real["name"]]["lattice"]
-            centroid = lat["cell_centroid"][()]
-            polys = deformed_polygons(centroid, lat["cell_vertex_start"][()], lat["vertex_position"][()])
+    with open_run(real["path"]) as f:
+        g = f["realisations"][real["name"]]
+        if is_lean(f.attrs):  # no geometry in the file: the lattice rebuilt from its seed and checked
+            lattice = rebuilt_lattice(real["path"], dict(f.attrs), g)
+            centroid, start, vertices = lattice.cell_centroid, lattice.cell_vertex_start, lattice.vertex_position
+        else:
+            lat = g["lattice"]
+            centroid, start, vertices = lat["cell_centroid"][()], lat["cell_vertex_start"][()], lat["vertex_position"][()]
+        polys = deformed_polygons(np.asarray(centroid), np.asarray(start), np.asarray(vertices))
     from matplotlib.collections import PolyCollection
 
     colours = np.random.default_rng(0).random((labels.max() + 1, 3)) * 0.75 + 0.2
