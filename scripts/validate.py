@@ -57,21 +57,23 @@ def _adh(a: float) -> str:
 
 
 def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None, outlines=None,
-            eps_max=None) -> dict[str, list[Case]]:
+            eps_max=None, c_dt=None) -> dict[str, list[Case]]:
     """Every study's cases; names encode the parameters so that studies share reference runs.
 
     ``d_max``: every case stops there; None: at 0.4, or where ``d_max_for`` says for its adhesion.
     ``damping``: the gamma of every case (None: the package default); the damping study varies it
     by a factor 2 either way. ``outlines``: the contact outlines of every case (None: the package
     default); the outlines study runs the other one beside them. ``eps_max``: the shrinkage limit
-    of every case (None: the package default). Names encode none of the three: results of another
-    gamma, other outlines or another eps_max belong in another OUT (the stale check refuses to mix
-    them).
+    of every case (None: the package default). ``c_dt``: the time-step factor of every case (None:
+    the package default); the dt study runs the others of 0.05, 0.1, 0.2, 0.3 beside it. Names
+    encode none of the four: results of another gamma, other outlines, another eps_max or another
+    c_dt belong in another OUT (the stale check refuses to mix them).
     """
     from shrinkwarp.params import Params
 
     out: dict[str, list[Case]] = {}
     gamma = Params().damping if damping is None else damping
+    own_c_dt = Params().c_dt if c_dt is None else c_dt
     own = Params().contact_outlines if outlines is None else outlines
     other = {"rest": "shrunk", "shrunk": "rest"}[own]
 
@@ -81,6 +83,8 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None, outlines=None
             fixed["contact_outlines"] = outlines
         if eps_max is not None:
             fixed["eps_max"] = eps_max
+        if c_dt is not None:
+            fixed["c_dt"] = c_dt
         return {"adhesion": a, **(d_max_for(a) if d_max is None else {"d_max": d_max}), **fixed, **more}
 
     def ref(a):
@@ -94,13 +98,14 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None, outlines=None
     # d_c against adhesion (item 5), and at 0.08 and R = 120 the calibration point (item 4)
     out["adhesion"] = [ref(a) for a in adhesions]
     middle = ref(0.08)
-    # halving the time step (item 1), and doubling and tripling it, at each adhesion: the cost of
-    # every run is proportional to 1 / c_dt, and undamped Gear-6 is stable up to omega dt ~ 0.31
+    # the time step (item 1) at each adhesion: the other factors of 0.05, 0.1, 0.2, 0.3 (halving the
+    # default 0.2 is 0.1); the cost of every run is proportional to 1 / c_dt, and undamped Gear-6 is
+    # stable up to omega dt ~ 0.31
     out["dt"] = []
     for a in adhesions:
         out["dt"].append(ref(a))
         out["dt"] += [Case(f"{ref(a).name}_cdt{_adh(c)}", base(a, rate=REFERENCE_RATE, c_dt=c), ref(a).name)
-                      for c in (0.05, 0.2, 0.3)]
+                      for c in (0.05, 0.1, 0.2, 0.3) if c != own_c_dt]
 
     def damped_name(g):
         return middle.name if g == gamma else f"{middle.name}_damp{_adh(g)}"
@@ -228,11 +233,12 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
     return describe_differences(differ) or None
 
 
-def folder_mismatch(summary: dict, outlines: str, damping: float, eps_max: float) -> list[str]:
+def folder_mismatch(summary: dict, outlines: str, damping: float, eps_max: float, c_dt: float) -> list[str]:
     """What the cases of a results folder (its ``summary``) ran with, where it is not this
-    invocation's contact outlines, damping or shrinkage limit: the settings that every case of a
-    folder shares (names do not encode them), apart from the cases that vary them (``*_rest``,
-    ``*_shrunk`` and the quasi-static ones, of rest outlines; ``*_damp*``; no case varies eps_max).
+    invocation's contact outlines, damping, shrinkage limit or time-step factor: the settings that
+    every case of a folder shares (names do not encode them), apart from the cases that vary them
+    (``*_rest``, ``*_shrunk`` and the quasi-static ones, of rest outlines; ``*_damp*``; ``*_cdt*``
+    and the quasi-static ones, which take no time step; no case varies eps_max).
     A new case added to a folder of other settings would be compared with references it does not
     share them with."""
     from shrinkwarp.params import saved_params
@@ -247,6 +253,8 @@ def folder_mismatch(summary: dict, outlines: str, damping: float, eps_max: float
             out.append(f"{name}: damping {params.get('damping')!r}")
         if params.get("eps_max") != eps_max:
             out.append(f"{name}: eps_max {params.get('eps_max')!r}")
+        if not ("_cdt" in name or "_quasistatic" in name) and params.get("c_dt") != c_dt:
+            out.append(f"{name}: c_dt {params.get('c_dt')!r}")
     return out
 
 
@@ -260,6 +268,17 @@ def _finished_raw(raw: Path, params) -> bool:
                                           solver_version=f.attrs.get("solver_version"))
     except (RunFileError, KeyError, ValueError):
         return False
+
+
+def _old_default_hint(args, reasons: list[str], there: str) -> str:
+    """The flags that go on with a folder made under an earlier default (``reasons``: what
+    folder_mismatch or stale_reason found; ``there``: the suffix stale_reason writes)."""
+    hints = []
+    if args.outlines is None and any(f"contact_outlines 'rest'{there}" in why for why in reasons):
+        hints.append("--outlines rest (a folder from before shrunk outlines were the default)")
+    if args.c_dt is None and any(f"c_dt 0.1{there}" in why for why in reasons):
+        hints.append("--c-dt 0.1 (a folder from before c_dt 0.2 was the default)")
+    return "".join(f" or {h}" for h in hints)
 
 
 def run_case(case: Case, args, out: Path, work: Path) -> dict:
@@ -429,6 +448,11 @@ def main(argv=None) -> int:
                              "displaced by more than 2 eps_max R + 1, is tighter), so its d_c, not its bootstrap "
                              "error nor p(m) past the stop, is the longer run's if the ensemble's <M_av> peak "
                              "lies below the smallest final damage")
+    parser.add_argument("--c-dt", type=float, default=None,
+                        help="time-step factor of every case, dt = c_dt / omega_max (default: the package "
+                             "default, 0.2); the dt study runs the others of 0.05, 0.1, 0.2, 0.3 beside it. The "
+                             "results folders made before 0.2 became the default (2026-12-24) hold c_dt 0.1 "
+                             "cases: add --c-dt 0.1 to go on with them")
     parser.add_argument("--out", type=Path, default=Path("docs/results/validation"))
     parser.add_argument("--work", type=Path, default=Path("validation_work"))
     parser.add_argument("--budget", type=float, default=None, help="start no case after this many seconds")
@@ -447,8 +471,13 @@ def main(argv=None) -> int:
 
     if args.damping is not None and not args.damping > 0:
         parser.error(f"--damping must be positive, got {args.damping}")
+    if args.c_dt is not None:
+        try:
+            Params(c_dt=args.c_dt)
+        except ValueError as err:
+            parser.error(f"--c-dt: {err}")
     catalogue = studies(tuple(float(a) for a in args.adhesions.split(",")), args.d_max, args.damping, args.outlines,
-                        args.eps_max)
+                        args.eps_max, args.c_dt)
     unknown = [s for s in args.studies if s not in catalogue]
     if unknown:
         parser.error(f"unknown study {', '.join(unknown)}; choose from {', '.join(catalogue)}")
@@ -472,20 +501,20 @@ def main(argv=None) -> int:
     defaults = Params()
     own = (defaults.contact_outlines if args.outlines is None else args.outlines,
            defaults.damping if args.damping is None else args.damping,
-           defaults.eps_max if args.eps_max is None else args.eps_max)
+           defaults.eps_max if args.eps_max is None else args.eps_max,
+           defaults.c_dt if args.c_dt is None else args.c_dt)
     if cases and (other := folder_mismatch(summary, *own)):  # (a report alone adds no case)
-        hint = (" or --outlines rest (a folder from before shrunk outlines were the default)"
-                if args.outlines is None and any("contact_outlines 'rest'" in why for why in other) else "")
+        hint = _old_default_hint(args, other, "")
         parser.error(f"{args.out} holds cases of other settings than contact_outlines {own[0]!r}, damping "
-                     f"{own[1]!r}, eps_max {own[2]!r}: " + "; ".join(other[:4]) + (f" (and {len(other) - 4} more)" if len(other) > 4 else "")
-                     + f"; new cases would be compared with them (use another --out{hint}, or --damping, --eps-max)")
+                     f"{own[1]!r}, eps_max {own[2]!r}, c_dt {own[3]!r}: " + "; ".join(other[:4])
+                     + (f" (and {len(other) - 4} more)" if len(other) > 4 else "")
+                     + f"; new cases would be compared with them (use another --out{hint}, or --damping, --eps-max, --c-dt)")
     # done: the statistics file and the summary line written after it (a process killed between
     # the two left a file without a line: that case runs again, not "results of other parameters")
     done = [c for c in cases if (args.out / f"{c.name}_stats.h5").is_file() and c.name in summary]
     stale = [(c, why) for c in done if (why := stale_reason(c, args, summary, args.out))]
     if stale:  # reusing them would pass other parameters off as these
-        hint = (" or --outlines rest (a folder from before shrunk outlines were the default)"
-                if args.outlines is None and any("contact_outlines 'rest' there" in why for _, why in stale) else "")
+        hint = _old_default_hint(args, [why for _, why in stale], " there")
         parser.error(f"{args.out} holds results of other parameters: "
                      + "; ".join(f"{c.name}: {why}" for c, why in stale) + f" (use another --out{hint})")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -101,7 +101,8 @@ def test_compare_stats_same_and_different(tmp_path):
 
 
 def test_validation_catalogue_damage_ranges_and_shared_references():
-    catalogue = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((1e-3, 0.08, 5.0))
+    studies_of = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]
+    catalogue = studies_of((1e-3, 0.08, 5.0))
     by_name = {c.name: c for cases in catalogue.values() for c in cases}
     # weak adhesion stops early, strong adhesion goes on past bond percolation (d_c = 0.66)
     assert by_name["a0p001_rate1e-05"].overrides["d_max"] == 0.3
@@ -120,6 +121,17 @@ def test_validation_catalogue_damage_ranges_and_shared_references():
     limited = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((1e-3, 0.08), None, None, None, 0.1)
     assert {c.overrides["eps_max"] for cases in limited.values() for c in cases} == {0.1}
     assert not any("eps_max" in c.overrides for c in by_name.values())
+    # the time step: the others of 0.05, 0.1, 0.2, 0.3 than the cases' own (--c-dt, or the default)
+    from shrinkwarp.params import Params
+
+    dt_cases = {c.name: c for c in studies_of((0.08,))["dt"]}
+    assert Params().c_dt == 0.2 and "c_dt" not in dt_cases["a0p08_rate1e-05"].overrides
+    assert {n: c.overrides.get("c_dt") for n, c in dt_cases.items() if c.reference} == {
+        "a0p08_rate1e-05_cdt0p05": 0.05, "a0p08_rate1e-05_cdt0p1": 0.1, "a0p08_rate1e-05_cdt0p3": 0.3}
+    pinned = studies_of((0.08,), None, None, None, None, 0.1)
+    assert sorted(c.name for c in pinned["dt"]) == ["a0p08_rate1e-05", "a0p08_rate1e-05_cdt0p05",
+                                                    "a0p08_rate1e-05_cdt0p2", "a0p08_rate1e-05_cdt0p3"]
+    assert {c.overrides["c_dt"] for c in pinned["rate"]} == {0.1}
     # the ladder: factors of 2 around the studies' gamma, each case against its neighbour towards it
     run = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]
     ladder = {c.name: c for c in run((0.08,), None, 1.6)["damping-ladder"]}
@@ -236,6 +248,35 @@ def test_validation_refuses_new_cases_in_a_folder_of_other_outlines_or_damping(t
     assert info.value.code == 2 and "at most 0.5" in capsys.readouterr().err
     # no study (e.g. --report alone) adds no case: nothing to refuse
     assert main(["--out", str(out), "--work", str(tmp_path / "work"), "--eps-max", "0.1"]) == 0
+
+
+def test_validation_refuses_new_cases_in_a_folder_of_another_time_step(tmp_path, capsys):
+    """The folders made before c_dt 0.2 became the default hold c_dt 0.1 cases: a new case there
+    is refused, with the flag that goes on with them named, except beside the dt study's own
+    variants and the quasi-static cases (which take no time step)."""
+    import pytest
+
+    from shrinkwarp.params import Params
+
+    main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
+    out = tmp_path / "out"
+    out.mkdir()
+    old = Params(radius=15, samples=8, snapshot_damages=(), c_dt=0.1).to_dict()
+    rows = [{"case": "a0p08_rate1e-05", "params": old},
+            {"case": "a0p08_rate1e-05_cdt0p3", "params": {**old, "c_dt": 0.3}},
+            {"case": "a0p08_quasistatic", "params": {**old, "contact_outlines": "rest"}}]
+    (out / "summary.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    argv = ["rate", "--radius", "15", "--samples", "8", "--device", "cpu", "--adhesions", "0.08", "--out", str(out),
+            "--work", str(tmp_path / "work"), "--cases", "a0p08_rate2e-05", "--budget", "0"]
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert info.value.code == 2 and "a0p08_rate1e-05: c_dt 0.1" in err and "--c-dt 0.1" in err
+    assert "cdt0p3:" not in err and "quasistatic" not in err
+    assert main(argv + ["--c-dt", "0.1"]) == 0
+    with pytest.raises(SystemExit) as info:
+        main(argv + ["--c-dt", "0.4"])  # the bound of Params
+    assert info.value.code == 2 and "--c-dt" in capsys.readouterr().err
 
 
 def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):

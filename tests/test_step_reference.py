@@ -57,8 +57,10 @@ def _reference_run(solver, u, phi, v, omega, broken_step, steps, check_last):
 
 @pytest.mark.parametrize("outlines", ["rest", "shrunk"])
 def test_steps_match_reference_with_breaking_and_contacts(device, outlines):
+    # c_dt pinned: this realisation, rate and STEPS were chosen so that the last state breaks a
+    # beam (checked below) at c_dt 0.1, the default when the test was written
     solver = make_solver(4.0, device=device, precision="float64", damping=0.3, adhesion=0.1, rate=2e-2,
-                         eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.95, contact_outlines=outlines)
+                         eps_th=EPS_TH, theta_th=THETA_TH, d_max=0.95, contact_outlines=outlines, c_dt=0.1)
     m = solver.model
     cells, _, r0, l0, _ = beam_vectors(solver)
     rng = np.random.default_rng(11)
