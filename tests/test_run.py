@@ -179,10 +179,16 @@ def test_final_state_is_checked(limit):
     np.testing.assert_array_equal(solver.state.beam_break_step.numpy(), before)
 
 
-def test_stop_progress_counts_each_realisation_to_its_own_stop(capsys):
+def test_stop_progress_counts_each_realisation_to_its_own_stop(capsys, monkeypatch):
     """The bar's fraction: per realisation the nearer of d_max and eps_max, a stopped one done;
     over a run it never falls and ends at 1 (two realisations stopping at different steps)."""
+    import functools
+
+    import tqdm.auto
     from helpers import make_solver
+
+    # the bar redraws at every chunk, not after tqdm's 0.1 s (this run can be shorter than that)
+    monkeypatch.setattr(tqdm.auto, "tqdm", functools.partial(tqdm.auto.tqdm, mininterval=0))
 
     from shrinkwarp.solver import stop_progress
 
