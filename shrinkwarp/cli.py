@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-breaking", action="store_true", help="disable breaking (elastic run)")
     run.add_argument("--checkpoint-every", default="0", metavar="N",
                      help="write the full state to OUTPUT.ckpt every N chunks (default 0: never)")
+    run.add_argument("--checkpoint-seconds", default="0", metavar="S",
+                     help="or at the first chunk end S seconds or more after the last checkpoint (default 0: "
+                          "never; not with --checkpoint-every)")
     run.add_argument("--resume", action="store_true", help="continue from OUTPUT.ckpt (same parameters)")
 
     perc = sub.add_parser(
@@ -311,9 +314,13 @@ def _cmd_run(args) -> int:
             file=sys.stderr,
         )
     every = _number(args.checkpoint_every, "checkpoint_every", int, "an integer >= 0", lambda v: v >= 0)
+    seconds = _number(args.checkpoint_seconds, "checkpoint_seconds", float, "a number >= 0",
+                      lambda v: v >= 0 and math.isfinite(v))
+    if every and seconds:
+        raise ParameterError("--checkpoint-seconds", "0 beside --checkpoint-every (one or the other)", args.checkpoint_seconds)
     log = lambda text: print(f"shrinkwarp: warning: {text}", file=sys.stderr)  # noqa: E731
     summary = run_ensemble(params, args.output, progress=not args.quiet, checkpoint_every=every,
-                           resume=args.resume, log=log)
+                           checkpoint_seconds=seconds, resume=args.resume, log=log)
     print(
         f"wrote {summary.path}: {params.samples} realisations, R = {params.radius:g}, "
         f"final damage {', '.join(f'{d:.3f}' for d in summary.final_damage)}, "

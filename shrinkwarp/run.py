@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -345,11 +346,16 @@ def apply_preload(solver):
 
 
 def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_every: int = 0,
-                 resume: bool = False, log=print) -> RunSummary:
+                 checkpoint_seconds: float = 0.0, resume: bool = False, log=print) -> RunSummary:
     """Simulate ``params.samples`` realisations batched on ``params.device`` and write ``output``.
 
     Args:
         checkpoint_every: write the full state to ``OUTPUT.ckpt`` every this many chunks (0: never).
+        checkpoint_seconds: or (> 0; not with ``checkpoint_every``) at the end of the first chunk
+            that ends at least this many seconds after the start or the last checkpoint: a crash
+            costs at most that much work plus a chunk, whatever the card, and a long run on a
+            fast card does not spend its time writing checkpoints (each writes the whole state:
+            about 130 B per cell).
         resume: continue from ``OUTPUT.ckpt`` (made with the same parameters).
         log: where messages about diverging realisations go.
     """
@@ -357,6 +363,11 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
 
     from .model import build_model
     from .solver import Solver
+
+    if checkpoint_every and checkpoint_seconds:
+        raise ValueError("give checkpoint_every or checkpoint_seconds, not both")
+    if not (checkpoint_seconds >= 0 and math.isfinite(checkpoint_seconds)):
+        raise ValueError(f"checkpoint_seconds must be a finite number >= 0, got {checkpoint_seconds!r}")
 
     start = time.perf_counter()
     ckpt = checkpoint_path(output)
@@ -376,9 +387,10 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
         apply_preload(solver)
     reported = set(np.flatnonzero(solver.counters()["diverged"] >= 0))
     chunks = 0
+    last_checkpoint = time.perf_counter()
 
     def on_chunk(counters):
-        nonlocal chunks
+        nonlocal chunks, last_checkpoint
         chunks += 1
         stop = False
         new = [k for k in np.flatnonzero(counters["diverged"] >= 0) if k not in reported]
@@ -388,8 +400,11 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
             cell, failed, cause = diverged_realisation(model, solver, k, host)
             log(divergence_message(model.samples[k], int(counters["diverged"][k]), cell, failed, cause))
             stop = stop or params.on_divergence == "stop-run"
-        if checkpoint_every and chunks % checkpoint_every == 0 and counters["active"].any():
+        due = (checkpoint_every and chunks % checkpoint_every == 0) or (
+            checkpoint_seconds and time.perf_counter() - last_checkpoint >= checkpoint_seconds)
+        if due and counters["active"].any():
             save_checkpoint(ckpt, params, solver, wall_time=earlier + time.perf_counter() - start)
+            last_checkpoint = time.perf_counter()
         return stop
 
     stats = solver.run(progress=progress, on_chunk=on_chunk)

@@ -10,7 +10,8 @@ one big run)::
     output_dir = "sweep_out"
     samples = 100            # realisations per grid point
     samples_per_job = 25
-    checkpoint_every = 10    # chunks between checkpoints of a running job
+    checkpoint_every = 10    # chunks between checkpoints of a running job, or instead
+    # checkpoint_seconds = 60  # seconds (at the next chunk's end): the same cost on any card
 
     [base]                   # any Params field
     rate = 1e-5
@@ -60,6 +61,7 @@ class Job:
     path: Path
     checkpoint_every: int
     strain_estimate: float | None = None  # shrinkage to d_max for --dry-run, from an [[override]]
+    checkpoint_seconds: float = 0.0  # instead of checkpoint_every (run_ensemble)
 
 
 def load_campaign(path) -> dict:
@@ -80,8 +82,9 @@ def load_campaign(path) -> dict:
                         o[part] = _normalised(o[part], "override")
     campaign = data.get("campaign", {})
     for key in campaign:
-        if key not in ("name", "output_dir", "samples", "samples_per_job", "checkpoint_every"):
-            raise ParameterError("campaign", "keys name, output_dir, samples, samples_per_job, checkpoint_every", key)
+        if key not in ("name", "output_dir", "samples", "samples_per_job", "checkpoint_every", "checkpoint_seconds"):
+            raise ParameterError("campaign", "keys name, output_dir, samples, samples_per_job, checkpoint_every, "
+                                 "checkpoint_seconds", key)
     for table in ("base", "grid"):
         for key in data.get(table, {}):
             if key not in PARAM_NAMES or key in ("samples", "first_sample"):
@@ -151,7 +154,12 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
         out = root / out
     samples = meta.get("samples", 4)
     per_job = meta.get("samples_per_job", samples)
-    every = meta.get("checkpoint_every", 10)
+    seconds = meta.get("checkpoint_seconds", 0.0)
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not (0 <= seconds < math.inf):
+        raise ParameterError("campaign.checkpoint_seconds", "a number >= 0", seconds)
+    if seconds and "checkpoint_every" in meta:
+        raise ParameterError("campaign.checkpoint_seconds", "no checkpoint_every beside it (one or the other)", seconds)
+    every = meta.get("checkpoint_every", 0 if seconds else 10)
     for key, value, ok in (("samples", samples, samples >= 1 if isinstance(samples, int) else False),
                            ("samples_per_job", per_job, per_job >= 1 if isinstance(per_job, int) else False),
                            ("checkpoint_every", every, every >= 0 if isinstance(every, int) else False)):
@@ -180,7 +188,7 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
             params = Params(**values, samples=count, first_sample=first)
             stem = f"{name}_{label}_s{first:05d}" if label else f"{name}_s{first:05d}"
             jobs.append(Job(name=stem, params=params, path=out / f"{stem}.h5", checkpoint_every=every,
-                            strain_estimate=strain))
+                            strain_estimate=strain, checkpoint_seconds=float(seconds)))
     # two jobs in one file: the second would find the first's and skip
     twice = sorted(n for n, c in collections.Counter(j.name for j in jobs).items() if c > 1)
     if twice:
@@ -349,7 +357,8 @@ def run_job(job: Job) -> dict:
     job.path.parent.mkdir(parents=True, exist_ok=True)
     resume = checkpoint_path(job.path).is_file()
     started = time.time()
-    summary = run_ensemble(params, job.path, progress=False, checkpoint_every=job.checkpoint_every, resume=resume)
+    summary = run_ensemble(params, job.path, progress=False, checkpoint_every=job.checkpoint_every,
+                           checkpoint_seconds=job.checkpoint_seconds, resume=resume)
     finished = time.time()
     # wall_time, solve_time and cell_steps are this call's (a resumed job's earlier attempts are
     # in run_wall_time, the run file's total)

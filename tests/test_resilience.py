@@ -50,6 +50,33 @@ def test_killed_run_resumes_to_identical_results(tmp_path):
         np.testing.assert_array_equal(first[key], second[key], err_msg=key)
 
 
+def test_checkpoints_by_the_clock(tmp_path, monkeypatch):
+    """checkpoint_seconds: a checkpoint at the end of every chunk when the interval is tiny, none
+    in a run shorter than the interval; either way the results are those of a run without."""
+    import shrinkwarp.run as run_module
+
+    reference = tmp_path / "reference.h5"
+    run_ensemble(PARAMS, reference, progress=False)
+    written = []
+    save = run_module.save_checkpoint
+    monkeypatch.setattr(run_module, "save_checkpoint", lambda *a, **k: written.append(save(*a, **k)))
+    for seconds, expect_many in ((1e-9, True), (1e9, False)):
+        written.clear()
+        out = tmp_path / f"run_{seconds:g}.h5"
+        run_ensemble(PARAMS, out, progress=False, checkpoint_seconds=seconds)
+        steps = max(g.attrs["final_step"] for g in h5py.File(out)["realisations"].values())
+        chunks = -(-steps // PARAMS.chunk_steps)
+        # every chunk while a realisation is active: all but the last (after which none is)
+        assert len(written) == (chunks - 1 if expect_many else 0) and not checkpoint_path(out).exists()
+        first, second = _datasets(reference), _datasets(out)
+        for key in first:
+            np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    with pytest.raises(ValueError, match="not both"):
+        run_ensemble(PARAMS, tmp_path / "x.h5", progress=False, checkpoint_every=1, checkpoint_seconds=1.0)
+    with pytest.raises(ValueError, match=">= 0"):
+        run_ensemble(PARAMS, tmp_path / "x.h5", progress=False, checkpoint_seconds=-1.0)
+
+
 def test_resume_refuses_other_parameters(tmp_path, capsys):
     from shrinkwarp import cli
 

@@ -55,6 +55,23 @@ def test_expand_jobs(campaign):
     assert all(j.path.parent == campaign.parent / "out" for j in jobs)
 
 
+def test_checkpoint_seconds_instead_of_chunks(tmp_path, campaign):
+    """[campaign] checkpoint_seconds: each job checkpoints by the clock (checkpoint_every 0); with
+    checkpoint_every beside it, or not a number >= 0, the file is refused, naming the key."""
+    path = tmp_path / "by_clock.toml"
+    path.write_text(CAMPAIGN.replace("checkpoint_every = 1", "checkpoint_seconds = 30"))
+    jobs = expand_jobs(load_campaign(path), root=tmp_path)
+    assert {(j.checkpoint_every, j.checkpoint_seconds) for j in jobs} == {(0, 30.0)}
+    assert {j.checkpoint_seconds for j in expand_jobs(load_campaign(campaign), root=tmp_path)} == {0.0}
+    for text, why in (("checkpoint_every = 1\ncheckpoint_seconds = 30", "no checkpoint_every beside it"),
+                      ("checkpoint_seconds = -1", "a number >= 0"), ("checkpoint_seconds = true", "a number >= 0"),
+                      ("checkpoint_seconds = 'x'", "a number >= 0")):
+        path.write_text(CAMPAIGN.replace("checkpoint_every = 1", text))
+        with pytest.raises(ParameterError, match=why) as info:
+            expand_jobs(load_campaign(path), root=tmp_path)
+        assert "checkpoint_seconds" in str(info.value)
+
+
 def test_job_names_keep_every_digit_of_a_grid_value(tmp_path):
     """%g kept 6 digits: seeds 20240101 and 20240102 were both seed2.02401e+07, one file, and
     the second job skipped as done; short values keep their short names."""
