@@ -389,15 +389,16 @@ def test_paper_campaign_expands():
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "paper_campaign.toml"
     jobs = expand_jobs(load_campaign(path), root=path.parent)
-    # jobs of 25, but the R = 30 and 60 points not run in jobs of 25: R = 30 at 8e-3, 0.02 and 0.3
-    # in one job of 100, R = 30 at 1e-3, 1.6e-3 and R = 60 at those and 8e-3, 0.02, 0.3 in two of 50
-    assert len(jobs) == 4 * 8 * 4 - 3 * 3 - 7 * 2
+    # jobs of 25, but R = 30 in one job of 100, except at 1e-3 and 1.6e-3, in two of 50 as R = 60 at
+    # those and 8e-3, 0.02, 0.3; checkpoints once a minute
+    assert len(jobs) == 4 * 8 * 4 - 6 * 3 - 7 * 2
+    assert {(j.checkpoint_every, j.checkpoint_seconds) for j in jobs} == {(0, 60.0)}
     assert {j.params.radius for j in jobs} == {30, 60, 90, 120}
     for radius in (30, 60, 90, 120):
         for adhesion in (0.001, 0.0016, 0.008, 0.02, 0.08, 0.3, 1.0, 5.0):
             point = [j.params for j in jobs if j.params.radius == radius and j.params.adhesion == adhesion]
             assert sum(p.samples for p in point) == 100
-            whole = radius == 30 and adhesion in (0.008, 0.02, 0.3)
+            whole = radius == 30 and adhesion not in (0.001, 0.0016)
             halves = (radius == 30 and adhesion in (0.001, 0.0016)) or (radius == 60 and adhesion not in (0.08, 1.0, 5.0))
             expected = [100] if whole else [50, 50] if halves else [25] * 4
             assert [p.samples for p in point] == expected, (radius, adhesion)
