@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import fnmatch
 import json
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -212,6 +213,10 @@ def stale_reason(case: Case, args, summary: dict, out: Path | None = None) -> st
     quasistatic = case.overrides.get("quasistatic")
     # a dynamic case's line records the dynamic solver's version (lines written before it was: 1)
     differ = params.differences(row["params"], **({} if quasistatic else {"solver_version": row.get("solver_version")}))
+    if quasistatic:  # what the quasi-static solver takes (no time step, rate or damping)
+        from shrinkwarp.quasistatic import QUASISTATIC_PARAMS
+
+        differ = {k: v for k, v in differ.items() if k in QUASISTATIC_PARAMS}
     if out is not None and not differ:
         import h5py
 
@@ -276,7 +281,7 @@ def _old_default_hint(args, reasons: list[str], there: str) -> str:
     hints = []
     if args.outlines is None and any(f"contact_outlines 'rest'{there}" in why for why in reasons):
         hints.append("--outlines rest (a folder from before shrunk outlines were the default)")
-    if args.c_dt is None and any(f"c_dt 0.1{there}" in why for why in reasons):
+    if args.c_dt is None and any(re.search(rf"\bc_dt 0\.1{there}(?![\d.])", why) for why in reasons):
         hints.append("--c-dt 0.1 (a folder from before c_dt 0.2 was the default)")
     return "".join(f" or {h}" for h in hints)
 

@@ -277,6 +277,40 @@ def test_validation_refuses_new_cases_in_a_folder_of_another_time_step(tmp_path,
     with pytest.raises(SystemExit) as info:
         main(argv + ["--c-dt", "0.4"])  # the bound of Params
     assert info.value.code == 2 and "--c-dt" in capsys.readouterr().err
+    # a c_dt of 0.15 is not the old default: no hint to go on with --c-dt 0.1
+    rows[0]["params"] = {**old, "c_dt": 0.15}
+    (out / "summary.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "a0p08_rate1e-05: c_dt 0.15" in err and "--c-dt 0.1 (" not in err
+
+
+def test_validation_reuses_a_quasistatic_case_of_another_time_step(tmp_path, capsys):
+    """A finished quasi-static case takes no time step, rate or damping: made beside c_dt 0.1
+    cases, it is done, not stale, under the default c_dt (its line and its statistics file)."""
+    import h5py
+    import pytest
+
+    from shrinkwarp.params import Params
+    from shrinkwarp.quasistatic import SOLVER_VERSION
+
+    main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
+    out = tmp_path / "out"
+    out.mkdir()
+    made = Params(radius=15, samples=8, snapshot_damages=(), c_dt=0.1, contact_outlines="rest").to_dict()
+    row = {"case": "a0p08_quasistatic", "params": made, "solver_version": SOLVER_VERSION}
+    (out / "summary.jsonl").write_text(json.dumps(row) + "\n")
+    with h5py.File(out / "a0p08_quasistatic_stats.h5", "w") as f:
+        f.attrs["params_json"] = json.dumps(made)
+    argv = ["quasistatic", "--radius", "15", "--samples", "8", "--device", "cpu", "--adhesions", "0.08",
+            "--out", str(out), "--work", str(tmp_path / "work"), "--cases", "a0p08_quasistatic", "--quiet"]
+    assert main(argv) == 0 and "holds results of other parameters" not in capsys.readouterr().err
+    row["params"] = {**made, "eps_th": 0.02}  # what it does take is still checked
+    (out / "summary.jsonl").write_text(json.dumps(row) + "\n")
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2 and "eps_th 0.02 there" in capsys.readouterr().err
 
 
 def test_validation_summary_of_a_quasistatic_case(tmp_path, capsys):
