@@ -528,7 +528,7 @@ def _cmd_sweep(args) -> int:
         raise ParameterError("--record", "no --dry-run beside it (a dry run runs no job to record)", str(args.record))
     strain = _number(args.strain_estimate or "0.03", "strain_estimate", float, "a number in (0, 1)", lambda v: 0 < v < 1)
     jobs = expand_jobs(load_campaign(args.campaign), root=args.campaign.resolve().parent)
-    radius_of = {j.name: j.params.radius for j in jobs}  # of the whole campaign, for --throughput records
+    campaign_jobs = {j.name: j for j in jobs}  # of the whole campaign, for --throughput records
     if args.jobs is not None:
         from .sweep import select_jobs
 
@@ -536,7 +536,7 @@ def _cmd_sweep(args) -> int:
     if args.dry_run:
         from .sweep import done_elsewhere, estimate_cell_steps, stale_reason
 
-        rate, per_radius, measured = _throughputs(args.throughput or [], radius_of)
+        rate, per_radius, measured = _throughputs(args.throughput or [], campaign_jobs)
         elsewhere = done_elsewhere(jobs, args.done or [])
 
         def rate_of(job):  # (cell-steps per second, where it comes from) or (None, None)
@@ -645,12 +645,16 @@ def _device_kind(device: str) -> str:
     return "cuda" if str(device).startswith("cuda") else "cpu"
 
 
-def _throughputs(texts, radius_of):
+def _throughputs(texts, campaign_jobs):
     """The dry run's throughputs from the --throughput arguments: one rate (the last number or
     bench file given; None without one); from the `sweep --record` files given, the cell-steps
-    per second of solve time per (device kind, radius), pooled over their jobs of this campaign
-    that ran or resumed (a job recorded in several files, as a resumed one is, counts each time);
-    and per recorded job its pooled (cell-steps, solve time)."""
+    per second of solve time per (device kind, radius), pooled over their jobs that ran or
+    resumed (a job recorded in several files, as a resumed one is, counts each time); and per job
+    of ``campaign_jobs`` (name -> Job) its recorded (cell-steps, solve time), pooled over the
+    records of that job. A record names its job's parameters (since 2026-12-24): it counts for a
+    job of that name only if they are the job's (the device and chunk length aside), and for the
+    rate of its own radius either way; an older record counts by its name alone, and only if the
+    campaign still has a job of that name."""
     import json
 
     rate, sums, measured = None, {}, {}
@@ -664,14 +668,18 @@ def _throughputs(texts, radius_of):
             data = json.loads(path.read_text())
             if "records" in data:  # a sweep --record file, with the earlier sweeps into it
                 for r in data["records"] + data.get("earlier", []):
-                    if r["status"] not in ("ran", "resumed") or r["job"] not in radius_of:
+                    job = campaign_jobs.get(r["job"])
+                    if r["status"] not in ("ran", "resumed") or (job is None and "params" not in r):
                         continue
                     cells, secs = float(r["cell_steps"]), float(r["solve_time"])
                     if not (cells > 0 and secs > 0 and math.isfinite(cells / secs)):
                         continue
-                    c, t = measured.get(r["job"], (0.0, 0.0))
-                    measured[r["job"]] = (c + cells, t + secs)
-                    key = (_device_kind(r.get("device", "")), radius_of[r["job"]])
+                    if job is not None and ("params" not in r or not job.params.differences(
+                            r["params"], solver_version=r.get("solver_version"))):
+                        c, t = measured.get(r["job"], (0.0, 0.0))
+                        measured[r["job"]] = (c + cells, t + secs)
+                    radius = float(r["params"]["radius"]) if "params" in r else job.params.radius
+                    key = (_device_kind(r.get("device", "")), radius)
                     c, t = sums.get(key, (0.0, 0.0))
                     sums[key] = (c + cells, t + secs)
             else:  # the solver's two phases, as many steps in each (so the harmonic mean of the rates);

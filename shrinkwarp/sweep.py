@@ -361,11 +361,15 @@ def run_job(job: Job) -> dict:
                            checkpoint_seconds=job.checkpoint_seconds, resume=resume)
     finished = time.time()
     # wall_time, solve_time and cell_steps are this call's (a resumed job's earlier attempts are
-    # in run_wall_time, the run file's total)
+    # in run_wall_time, the run file's total); the parameters tell the dry run which job of a later
+    # campaign file this was (names repeat when a job's size or parameters change)
+    from .params import DYNAMIC_SOLVER_VERSION
+
     return {"job": job.name, "status": "resumed" if resume else "ran", "wall_time": finished - started,
             "run_wall_time": summary.wall_time, "solve_time": summary.solve_time,
             "cell_steps": round(summary.cell_steps_per_second * summary.solve_time),
-            "device": params.device, "worker": _worker_name(), "started": started, "finished": finished}
+            "device": params.device, "worker": _worker_name(), "started": started, "finished": finished,
+            "params": params.to_dict(), "solver_version": DYNAMIC_SOLVER_VERSION}
 
 
 def _worker_name() -> str:

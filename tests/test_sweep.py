@@ -360,6 +360,25 @@ def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
         "throughput (no record of that radius and device, no number or bench file) and no time" % (cost[2] + cost[3])
     assert dry("2e6", jobs="t_radius6_*")[-1].endswith(f"~{(cost[2] + cost[3]) / 2e6 / 3600:.2f} h of one worker "
                                                        "(every R at 2e+06 cell-steps/s)")
+    # a record that names its job's parameters counts as that job's only if they are the job's (a
+    # job of the same name but another size, an older job of 2 realisations against a later
+    # file's 4); its cell-steps rate its own radius either way, even for a job the file lost
+    params = {j.name: j.params for j in jobs}
+    same = params["t_radius5_s00000"].to_dict()
+    other = params["t_radius5_s00002"].replace(samples=1).to_dict()
+    lost = params["t_radius6_s00000"].replace(seed=99).to_dict()
+    record.write_text(json.dumps({"records": [
+        {"job": "t_radius5_s00000", **ran, "cell_steps": 3e6, "solve_time": 1.0, "params": same,
+         "solver_version": DYNAMIC_SOLVER_VERSION + 1},
+        {"job": "t_radius5_s00002", **ran, "cell_steps": 1e6, "solve_time": 3.0, "params": other},
+        {"job": "gone_job", **ran, "cell_steps": 4e6, "solve_time": 2.0, "params": lost}]}))
+    out = dry(record)
+    assert "(recorded: 3e+06 cell-steps in 1 s)" not in out[0]  # of another version of the solver
+    record.write_text(record.read_text().replace(f'"solver_version": {DYNAMIC_SOLVER_VERSION + 1}',
+                                                 f'"solver_version": {DYNAMIC_SOLVER_VERSION}'))
+    out = dry(record)
+    assert "(recorded: 3e+06 cell-steps in 1 s)" in out[0] and "recorded" not in out[1]
+    assert "recorded: R = 5 (cpu) at 1e+06; R = 6 (cpu) at 2e+06 cell-steps/s" in out[-1]
     record.write_text("{\"records\": [{\"job\": 1}]}")
     assert cli.main(["sweep", str(campaign), "--dry-run", "--throughput", str(record)]) == 2
     assert "sweep --record" in capsys.readouterr().err
@@ -543,8 +562,11 @@ def test_sweep_record_and_gpu_count(campaign, capsys, monkeypatch):
     assert data["mode"] == "dask" and data["jobs"] == ["t_radius5_s00000", "t_radius5_s00002"]
     assert t["workers"] == 2 and sorted(t["per_worker"]) == ["0", "1"] and t["jobs_run"] == 2
     assert sum(w["jobs"] for w in t["per_worker"].values()) == 2 and t["cell_steps"] > 0
+    jobs = {j.name: j for j in expand_jobs(load_campaign(campaign), root=campaign.parent)}
     for r in data["records"]:
         assert r["device"] == "cpu" and t["started"] <= r["started"] < r["finished"] <= t["finished"]
+        # the job's parameters, which the dry run matches a later campaign's job against
+        assert jobs[r["job"]].params.differences(r["params"], solver_version=r["solver_version"]) == {}
     assert 0 < t["mean_busy_fraction"] < 1
     # a rerun that has nothing to do keeps the record
     before = record.read_text()
