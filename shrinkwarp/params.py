@@ -62,8 +62,8 @@ class Params:
             omega dt ~ 0.313 (``timestep.gear_stability_limit``), and omega_max is an upper bound.
             The default 0.2 is validated by halving: at R = 60, K = 20 the curves and d_c of
             c_dt 0.1 and 0.2 agree at adhesion 1e-3, 0.08 and 5 (docs/validation.md, item 1);
-            0.3 passes too, but leaves less margin to the limit for contacts, which the bound
-            of omega_max does not include.
+            0.3 passes at 0.08 and 5 too (not finished at 1e-3), but leaves less margin to the
+            limit for contacts, which the bound of omega_max does not include.
         damping: gamma in f = -gamma m v, tau = -gamma J omega. The default 0.1 damps for stability
             and keeps crack growth inertial, as in the paper; at R = 60 heavier damping (1.6) makes
             the results depend on the loading rate (docs/validation.md).
