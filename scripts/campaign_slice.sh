@@ -10,8 +10,11 @@
 # (`shrinkwarp lean`: its break logs, a few percent of the run file) are made next to the
 # campaign's output folder. OUT_DIR receives jobs.tgz (jobs/, the sweep record, the logs and the
 # fingerprints of the lattices this machine builds, scripts/lattice_fingerprints.py) and
-# lean.tar.part.NN (the lean files made by this call, in parts of at most 15 MB; `cat
-# lean.tar.part.* | tar x` restores them), then, only if FIGURES_LIMIT_S is a positive whole number
+# lean.tar.part.NN (the lean files of the finished jobs no earlier call has packed, in parts of at
+# most 15 MB; `cat lean.tar.part.* | tar x` restores them; a job counts as packed once
+# shipped/NAME exists beside the run files, written after its parts are in OUT_DIR, so a call cut
+# off while analysing or packing leaves its jobs to the next, and removing jobs/ or lean/ does not
+# make a later call redo packed jobs), then, only if FIGURES_LIMIT_S is a positive whole number
 # of seconds (default 0: no figures; anything else is refused with a message), figures.tgz:
 # `scripts/make_figures.py` pools the grid points whose run files are here into figures/, stopped
 # after that long (the lean files analysed at home give the same statistics and patterns, so the
@@ -32,7 +35,7 @@ from shrinkwarp.sweep import expand_jobs, load_campaign
 p = Path(sys.argv[1]); jobs = expand_jobs(load_campaign(p), root=p.resolve().parent)
 print(jobs[0].path.parent if jobs else "")' "$campaign") || exit 2
 [ -n "$folder" ] || { echo "campaign_slice: $campaign has no jobs" >&2; exit 2; }
-mkdir -p "$folder/jobs" "$folder/lean"
+mkdir -p "$folder/jobs" "$folder/lean" "$folder/shipped"
 stamp=$(date +%s)
 log=$folder/slice_$stamp.log
 t0=$stamp
@@ -41,14 +44,18 @@ timeout "$limit" "$python" -m shrinkwarp.cli sweep "$campaign" --serial --jobs "
 status=$?
 echo "sweep: exit $status after $(( $(date +%s) - t0 )) s" | tee -a "$log"
 made=()
+names=()
 for run in "$folder"/*.h5; do
   [ -f "$run" ] || continue
   name=$(basename "${run%.h5}")
+  [ -f "$folder/shipped/$name" ] && continue
   stats=$folder/jobs/${name}_stats.h5
   lean=$folder/lean/$name.h5
   [ -f "$stats" ] || "$python" -m shrinkwarp.cli analyze "$run" -o "$stats" --no-plot >> "$log" 2>&1
-  if [ ! -f "$lean" ]; then
-    "$python" -m shrinkwarp.cli lean "$run" -o "$lean" >> "$log" 2>&1 && made+=("lean/$name.h5")
+  [ -f "$lean" ] || "$python" -m shrinkwarp.cli lean "$run" -o "$lean" >> "$log" 2>&1
+  if [ -f "$lean" ]; then
+    made+=("lean/$name.h5")
+    names+=("$name")
   fi
 done
 echo "job statistics and lean files: $(( $(date +%s) - t0 )) s, ${#made[@]} new lean file(s)" | tee -a "$log"
@@ -60,7 +67,8 @@ echo "job statistics and lean files: $(( $(date +%s) - t0 )) s, ${#made[@]} new 
 tar czf "$out/jobs.tgz" -C "$folder" jobs "record_$stamp.json" "sweep_$stamp.log" "slice_$stamp.log" \
   lattice_fingerprints.json 2>/dev/null
 if [ ${#made[@]} -gt 0 ]; then
-  (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tar.part."
+  (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tar.part." &&
+    for name in "${names[@]}"; do touch "$folder/shipped/$name"; done
 fi
 figures_limit=${FIGURES_LIMIT_S:-0}
 if ! [[ $figures_limit =~ ^[0-9]+$ ]]; then

@@ -80,6 +80,21 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
         assert ("must be whole seconds" in other.stderr) == (value not in ("", "0")), value
         assert not (tmp_path / "b3" / "figures.tgz").exists()
     assert not list((tmp_path / "b2").glob("lean.tar.part.*"))
+    # what a call packed is not packed again, even with jobs/ and lean/ emptied; a job whose
+    # packing did not finish (no shipped/ mark) is, with the statistics and lean file it lacks
+    import shutil
+
+    for made in ("jobs", "lean"):
+        shutil.rmtree(tmp_path / "out" / made)
+    (tmp_path / "out" / "shipped" / "tiny_adhesion0.08_s00002").unlink()
+    third = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(tmp_path / "b4")],
+                           env=env, capture_output=True, text=True, cwd=tmp_path)
+    assert third.returncode == 0 and "1 new lean file(s)" in third.stdout
+    assert sorted(p.name for p in (tmp_path / "out" / "jobs").iterdir()) == ["tiny_adhesion0.08_s00002_stats.h5"]
+    lean4 = b"".join(p.read_bytes() for p in sorted((tmp_path / "b4").glob("lean.tar.part.*")))
+    (tmp_path / "lean4.tar").write_bytes(lean4)
+    with tarfile.open(tmp_path / "lean4.tar") as tar:
+        assert tar.getnames() == ["lean/tiny_adhesion0.08_s00002.h5"]
     assert not list((tmp_path / "out").glob("tiny_adhesion5_*.h5"))
     bad = subprocess.run(["bash", str(SCRIPT), str(campaign)], env=env, capture_output=True, text=True)
     assert bad.returncode == 2 and "usage" in bad.stderr
