@@ -12,9 +12,10 @@
 # fingerprints of the lattices this machine builds, scripts/lattice_fingerprints.py) and
 # lean.tar.part.NN (the lean files of the finished jobs no earlier call has packed, in parts of at
 # most 15 MB; `cat lean.tar.part.* | tar x` restores them; a job counts as packed once
-# shipped/NAME exists beside the run files, written after its parts are in OUT_DIR, so a call cut
-# off while analysing or packing leaves its jobs to the next, and removing jobs/ or lean/ does not
-# make a later call redo packed jobs), then, only if FIGURES_LIMIT_S is a positive whole number
+# shipped/NAME, newer than its run file, exists beside the run files, written after its parts are
+# whole in OUT_DIR, so a call cut off while analysing or packing leaves its jobs to the next,
+# removing jobs/ or lean/ does not make a later call redo packed jobs, and a job run again under
+# its name is packed again), then, only if FIGURES_LIMIT_S is a positive whole number
 # of seconds (default 0: no figures; anything else is refused with a message), figures.tgz:
 # `scripts/make_figures.py` pools the grid points whose run files are here into figures/, stopped
 # after that long (the lean files analysed at home give the same statistics and patterns, so the
@@ -48,14 +49,17 @@ names=()
 for run in "$folder"/*.h5; do
   [ -f "$run" ] || continue
   name=$(basename "${run%.h5}")
-  [ -f "$folder/shipped/$name" ] && continue
+  # packed by an earlier call from this run file (a job run again under its name goes again)
+  [ "$folder/shipped/$name" -nt "$run" ] && continue
   stats=$folder/jobs/${name}_stats.h5
   lean=$folder/lean/$name.h5
-  [ -f "$stats" ] || "$python" -m shrinkwarp.cli analyze "$run" -o "$stats" --no-plot >> "$log" 2>&1
-  [ -f "$lean" ] || "$python" -m shrinkwarp.cli lean "$run" -o "$lean" >> "$log" 2>&1
-  if [ -f "$lean" ]; then
+  [ "$stats" -nt "$run" ] || "$python" -m shrinkwarp.cli analyze "$run" -o "$stats" --no-plot >> "$log" 2>&1
+  [ "$lean" -nt "$run" ] || { rm -f "$lean"; "$python" -m shrinkwarp.cli lean "$run" -o "$lean" >> "$log" 2>&1; }
+  if [ "$stats" -nt "$run" ] && [ "$lean" -nt "$run" ]; then
     made+=("lean/$name.h5")
     names+=("$name")
+  else
+    echo "campaign_slice: $name: its statistics or lean file could not be made (see $log): not packed" | tee -a "$log" >&2
   fi
 done
 echo "job statistics and lean files: $(( $(date +%s) - t0 )) s, ${#made[@]} new lean file(s)" | tee -a "$log"
@@ -66,9 +70,16 @@ echo "job statistics and lean files: $(( $(date +%s) - t0 )) s, ${#made[@]} new 
 # packed before the figures, which may take long: a machine taken back meanwhile loses only them
 tar czf "$out/jobs.tgz" -C "$folder" jobs "record_$stamp.json" "sweep_$stamp.log" "slice_$stamp.log" \
   lattice_fingerprints.json 2>/dev/null
+# the parts are written under another name and renamed once whole: a call killed while packing
+# leaves lean.tmp.part.* (not unpacked), and its jobs go with the next call
 if [ ${#made[@]} -gt 0 ]; then
-  (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tar.part." &&
+  rm -f "$out"/lean.tmp.part.*
+  if ( set -o pipefail; (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tmp.part." ); then
+    for part in "$out"/lean.tmp.part.*; do mv "$part" "$out/lean.tar.part.${part##*lean.tmp.part.}"; done
     for name in "${names[@]}"; do touch "$folder/shipped/$name"; done
+  else
+    echo "campaign_slice: packing the lean files failed (see $log): none is marked shipped" | tee -a "$log" >&2
+  fi
 fi
 figures_limit=${FIGURES_LIMIT_S:-0}
 if ! [[ $figures_limit =~ ^[0-9]+$ ]]; then

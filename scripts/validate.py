@@ -281,7 +281,7 @@ def _old_default_hint(args, reasons: list[str], there: str) -> str:
     hints = []
     if args.outlines is None and any(f"contact_outlines 'rest'{there}" in why for why in reasons):
         hints.append("--outlines rest (a folder from before shrunk outlines were the default)")
-    if args.c_dt is None and any(re.search(rf"\bc_dt 0\.1{there}(?![\d.])", why) for why in reasons):
+    if args.c_dt is None and any(re.search(rf"\bc_dt 0\.1{re.escape(there)}(?![\d.])", why) for why in reasons):
         hints.append("--c-dt 0.1 (a folder from before c_dt 0.2 was the default)")
     return "".join(f" or {h}" for h in hints)
 

@@ -653,8 +653,9 @@ def _throughputs(texts, campaign_jobs):
     of ``campaign_jobs`` (name -> Job) its recorded (cell-steps, solve time), pooled over the
     records of that job. A record names its job's parameters (since 2026-12-24): it counts for a
     job of that name only if they are the job's (the device and chunk length aside), and for the
-    rate of its own radius either way; an older record counts by its name alone, and only if the
-    campaign still has a job of that name."""
+    rate of its own radius either way. An older record, without them, cannot tell its job from a
+    later one of the same name (another size, another time step): it only rates the radius of
+    the campaign's job of that name, if there is one."""
     import json
 
     rate, sums, measured = None, {}, {}
@@ -668,18 +669,20 @@ def _throughputs(texts, campaign_jobs):
             data = json.loads(path.read_text())
             if "records" in data:  # a sweep --record file, with the earlier sweeps into it
                 for r in data["records"] + data.get("earlier", []):
-                    job = campaign_jobs.get(r["job"])
-                    if r["status"] not in ("ran", "resumed") or (job is None and "params" not in r):
+                    if r["status"] not in ("ran", "resumed"):
                         continue
                     cells, secs = float(r["cell_steps"]), float(r["solve_time"])
                     if not (cells > 0 and secs > 0 and math.isfinite(cells / secs)):
                         continue
-                    if job is not None and ("params" not in r or not job.params.differences(
-                            r["params"], solver_version=r.get("solver_version"))):
+                    job = campaign_jobs.get(r["job"])
+                    params = r.get("params") if isinstance(r.get("params"), dict) else {}
+                    if job is not None and params and _same_job(job, params, r.get("solver_version")):
                         c, t = measured.get(r["job"], (0.0, 0.0))
                         measured[r["job"]] = (c + cells, t + secs)
-                    radius = float(r["params"]["radius"]) if "params" in r else job.params.radius
-                    key = (_device_kind(r.get("device", "")), radius)
+                    radius = params.get("radius", job.params.radius if job is not None else None)
+                    if radius is None:  # neither its own parameters nor a job of its name say
+                        continue
+                    key = (_device_kind(r.get("device") or params.get("device", "")), float(radius))
                     c, t = sums.get(key, (0.0, 0.0))
                     sums[key] = (c + cells, t + secs)
             else:  # the solver's two phases, as many steps in each (so the harmonic mean of the rates);
@@ -690,6 +693,14 @@ def _throughputs(texts, campaign_jobs):
             raise ParameterError("throughput", "a number, or a `shrinkwarp bench` or `sweep --record` JSON file",
                                  text) from None
     return rate, {k: c / t for k, (c, t) in sums.items()}, measured
+
+
+def _same_job(job, params: dict, solver_version) -> bool:
+    """Whether a record's ``params`` (and solver version) are ``job``'s (device, chunk length aside)."""
+    try:
+        return not job.params.differences(params, solver_version=solver_version)
+    except (TypeError, ValueError, AttributeError):  # a layout this version cannot read: not this job's
+        return False
 
 
 def _check_output(path: Path, *, derived: bool = False):

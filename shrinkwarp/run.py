@@ -352,10 +352,10 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
     Args:
         checkpoint_every: write the full state to ``OUTPUT.ckpt`` every this many chunks (0: never).
         checkpoint_seconds: or (> 0; not with ``checkpoint_every``) at the end of the first chunk
-            that ends at least this many seconds after the start or the last checkpoint: a crash
-            costs at most that much work plus a chunk, whatever the card, and a long run on a
-            fast card does not spend its time writing checkpoints (each writes the whole state:
-            about 130 B per cell).
+            that ends at least this many seconds after the last checkpoint (or, for the first,
+            after the lattices were built and the state loaded): a crash costs at most that much
+            work plus a chunk, whatever the card, and a long run on a fast card does not spend its
+            time writing checkpoints (each writes the whole state: about 135 B per cell).
         resume: continue from ``OUTPUT.ckpt`` (made with the same parameters).
         log: where messages about diverging realisations go.
     """

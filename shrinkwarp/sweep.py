@@ -157,7 +157,7 @@ def expand_jobs(campaign: dict, *, root: Path | None = None) -> list[Job]:
     seconds = meta.get("checkpoint_seconds", 0.0)
     if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not (0 <= seconds < math.inf):
         raise ParameterError("campaign.checkpoint_seconds", "a number >= 0", seconds)
-    if seconds and "checkpoint_every" in meta:
+    if seconds and meta.get("checkpoint_every", 0) != 0:
         raise ParameterError("campaign.checkpoint_seconds", "no checkpoint_every beside it (one or the other)", seconds)
     every = meta.get("checkpoint_every", 0 if seconds else 10)
     for key, value, ok in (("samples", samples, samples >= 1 if isinstance(samples, int) else False),

@@ -95,6 +95,28 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
     (tmp_path / "lean4.tar").write_bytes(lean4)
     with tarfile.open(tmp_path / "lean4.tar") as tar:
         assert tar.getnames() == ["lean/tiny_adhesion0.08_s00002.h5"]
+    # a job run again under its name (its run file newer than its mark) is packed again, with new
+    # statistics; one whose statistics cannot be made is not packed, and says so
+    import time
+
+    run = tmp_path / "out" / "tiny_adhesion0.08_s00000.h5"
+    earlier = time.time() - 100  # its mark from before the new run file
+    os.utime(tmp_path / "out" / "shipped" / "tiny_adhesion0.08_s00000", (earlier, earlier))
+    os.utime(run)
+    later = run.stat().st_mtime
+    failing = tmp_path / "python_without_analyze"
+    failing.write_text(f'#!/bin/sh\ncase "$*" in *" analyze "*) exit 1;; esac\nexec {sys.executable} "$@"\n')
+    failing.chmod(0o755)
+    fourth = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(tmp_path / "b5")],
+                            env={**env, "PYTHON": str(failing)}, capture_output=True, text=True, cwd=tmp_path)
+    assert fourth.returncode == 0 and "0 new lean file(s)" in fourth.stdout
+    assert "tiny_adhesion0.08_s00000: its statistics or lean file could not be made" in fourth.stderr
+    assert not list((tmp_path / "b5").glob("lean.*.part.*"))
+    fifth = subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(tmp_path / "b6")],
+                           env=env, capture_output=True, text=True, cwd=tmp_path)
+    assert fifth.returncode == 0 and "1 new lean file(s)" in fifth.stdout
+    assert (tmp_path / "out" / "jobs" / "tiny_adhesion0.08_s00000_stats.h5").stat().st_mtime > later
+    assert [p.name for p in (tmp_path / "b6").glob("lean.*.part.*")] == ["lean.tar.part.00"]
     assert not list((tmp_path / "out").glob("tiny_adhesion5_*.h5"))
     bad = subprocess.run(["bash", str(SCRIPT), str(campaign)], env=env, capture_output=True, text=True)
     assert bad.returncode == 2 and "usage" in bad.stderr

@@ -71,6 +71,24 @@ def test_checkpoints_by_the_clock(tmp_path, monkeypatch):
         first, second = _datasets(reference), _datasets(out)
         for key in first:
             np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    # by a clock that advances 1 s a chunk: with 2.5 s, one checkpoint every third chunk, each
+    # interval counted from the last checkpoint
+    from types import SimpleNamespace
+
+    from shrinkwarp.solver import Solver
+
+    clock = [0.0]
+    monkeypatch.setattr(run_module, "time", SimpleNamespace(perf_counter=lambda: clock[0]))
+    simulate = Solver.simulate
+
+    def timed(self, *args, **kwargs):
+        clock[0] += 1.0
+        return simulate(self, *args, **kwargs)
+
+    monkeypatch.setattr(Solver, "simulate", timed)
+    written.clear()
+    run_ensemble(PARAMS, tmp_path / "clock.h5", progress=False, checkpoint_seconds=2.5)
+    assert len(written) == (chunks - 1) // 3 >= 2
     with pytest.raises(ValueError, match="not both"):
         run_ensemble(PARAMS, tmp_path / "x.h5", progress=False, checkpoint_every=1, checkpoint_seconds=1.0)
     with pytest.raises(ValueError, match=">= 0"):

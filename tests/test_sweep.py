@@ -63,6 +63,9 @@ def test_checkpoint_seconds_instead_of_chunks(tmp_path, campaign):
     jobs = expand_jobs(load_campaign(path), root=tmp_path)
     assert {(j.checkpoint_every, j.checkpoint_seconds) for j in jobs} == {(0, 30.0)}
     assert {j.checkpoint_seconds for j in expand_jobs(load_campaign(campaign), root=tmp_path)} == {0.0}
+    path.write_text(CAMPAIGN.replace("checkpoint_every = 1", "checkpoint_every = 0\ncheckpoint_seconds = 30"))
+    assert {(j.checkpoint_every, j.checkpoint_seconds) for j in expand_jobs(load_campaign(path), root=tmp_path)} == {
+        (0, 30.0)}  # as the command line takes --checkpoint-every 0 beside --checkpoint-seconds
     for text, why in (("checkpoint_every = 1\ncheckpoint_seconds = 30", "no checkpoint_every beside it"),
                       ("checkpoint_seconds = -1", "a number >= 0"), ("checkpoint_seconds = true", "a number >= 0"),
                       ("checkpoint_seconds = 'x'", "a number >= 0")):
@@ -343,10 +346,12 @@ def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
         {"job": "t_radius6_s00000", **ran, "device": "cuda:0", "cell_steps": 1e9, "solve_time": 1.0},
         {"job": "other_campaign_job", **ran, "cell_steps": 1e9, "solve_time": 1.0}]}))
     # R = 5 at the pooled 4e6 cell-steps / 4 s (not the mean of the jobs' rates, 1.67e6); R = 6 has
-    # no CPU throughput (its record is of a GPU, the other made no cell-steps): no time for it
+    # no CPU throughput (its record is of a GPU, the other made no cell-steps): no time for it.
+    # These records name no parameters (as before 2026-12-24): they rate their radius, but their
+    # times are not shown as the jobs' of the same name, which may be others
     out = dry(record)
-    assert f"~{cost[0] / 1e6:.0f} s (recorded: 3e+06 cell-steps in 1 s)" in out[0]
-    assert "(recorded: 1e+06 cell-steps in 3 s)" in out[1] and ", ~" not in out[3].split("cell-steps")[1]
+    assert f"~{cost[0] / 1e6:.0f} s ->" in out[0] and "recorded" not in out[0] + out[1]
+    assert ", ~" not in out[3].split("cell-steps")[1]
     assert f"~{(cost[0] + cost[1]) / 1e6 / 3600:.2f} h of one worker (recorded: R = 5 (cpu) at 1e+06 cell-steps/s)" in out[-1]
     assert out[-1].endswith("; the jobs of R = 6 have no throughput (no record of that radius and device, "
                             "no number or bench file) and no time")
@@ -371,7 +376,9 @@ def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
         {"job": "t_radius5_s00000", **ran, "cell_steps": 3e6, "solve_time": 1.0, "params": same,
          "solver_version": DYNAMIC_SOLVER_VERSION + 1},
         {"job": "t_radius5_s00002", **ran, "cell_steps": 1e6, "solve_time": 3.0, "params": other},
-        {"job": "gone_job", **ran, "cell_steps": 4e6, "solve_time": 2.0, "params": lost}]}))
+        {"job": "gone_job", **ran, "cell_steps": 4e6, "solve_time": 2.0, "params": lost},
+        {"job": "t_radius6_s00002", **ran, "cell_steps": 4e6, "solve_time": 2.0, "params": None},  # R = 6 by name
+        {"job": "gone_too", **ran, "cell_steps": 1e9, "solve_time": 1.0, "params": {"rate": 1}}]}))  # no radius: none
     out = dry(record)
     assert "(recorded: 3e+06 cell-steps in 1 s)" not in out[0]  # of another version of the solver
     record.write_text(record.read_text().replace(f'"solver_version": {DYNAMIC_SOLVER_VERSION + 1}',
