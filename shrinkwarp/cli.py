@@ -699,7 +699,7 @@ def _same_job(job, params: dict, solver_version) -> bool:
     """Whether a record's ``params`` (and solver version) are ``job``'s (device, chunk length aside)."""
     try:
         return not job.params.differences(params, solver_version=solver_version)
-    except (TypeError, ValueError, AttributeError):  # a layout this version cannot read: not this job's
+    except (TypeError, ValueError, AttributeError, KeyError):  # a layout this version cannot read: not this job's
         return False
 
 
