@@ -301,7 +301,9 @@ def run_case(case: Case, args, out: Path, work: Path) -> dict:
     resumed = (work / f"{case.name}.h5.ckpt").is_file()
     reused = not resumed and _finished_raw(raw, params)
     if not reused:  # a finished raw file of these parameters (its analysis failed, or was killed) is kept
-        run_ensemble(params, raw, progress=not args.quiet, checkpoint_every=args.checkpoint_every, resume=resumed)
+        run_ensemble(params, raw, progress=not args.quiet, resume=resumed,
+                     checkpoint_every=args.checkpoint_every or 0,
+                     checkpoint_seconds=args.checkpoint_seconds if args.checkpoint_every is None else 0.0)
     with open_run(raw) as f:
         group = f["realisations"]
         # steps integrated: a preloaded realisation starts at the preload's loading step
@@ -462,7 +464,11 @@ def main(argv=None) -> int:
     parser.add_argument("--work", type=Path, default=Path("validation_work"))
     parser.add_argument("--budget", type=float, default=None, help="start no case after this many seconds")
     parser.add_argument("--bootstrap", type=int, default=200)
-    parser.add_argument("--checkpoint-every", type=int, default=20)
+    parser.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                        help="checkpoint a running case every N chunks (instead of --checkpoint-seconds)")
+    parser.add_argument("--checkpoint-seconds", type=float, default=60.0, metavar="S",
+                        help="checkpoint a running case at the first chunk end S seconds after the last "
+                             "(default 60: a case cut off resumes from WORK losing at most that much)")
     parser.add_argument("--keep-raw", action="store_true")
     parser.add_argument("--workers", type=int, default=None,
                         help="processes of a quasi-static case (default: all cores)")
@@ -476,6 +482,10 @@ def main(argv=None) -> int:
 
     if args.damping is not None and not args.damping > 0:
         parser.error(f"--damping must be positive, got {args.damping}")
+    if args.checkpoint_every is not None and args.checkpoint_every < 0:
+        parser.error(f"--checkpoint-every must be an integer >= 0, got {args.checkpoint_every}")
+    if not 0 <= args.checkpoint_seconds < float("inf"):
+        parser.error(f"--checkpoint-seconds must be a number >= 0, got {args.checkpoint_seconds}")
     if args.c_dt is not None:
         try:
             Params(c_dt=args.c_dt)

@@ -434,6 +434,31 @@ def test_validation_goes_on_past_a_failed_case_and_reports_what_it_cannot_compar
     assert "| a0p08_rate1e-05_cdt0p3 | a0p08_rate1e-05 | CPU |" in report and "not compared: " in report
 
 
+def test_validation_checkpoints_by_the_clock_unless_told_chunks(tmp_path, monkeypatch, capsys):
+    """A running case checkpoints once a minute by default (--checkpoint-seconds), every N chunks
+    with --checkpoint-every N; bad values are refused before any case runs."""
+    import pytest
+
+    import shrinkwarp.run
+
+    main = runpy.run_path(str(SCRIPTS / "validate.py"))["main"]
+    seen = []
+
+    def spy(*args, **kwargs):  # what the case would run with; then it fails, and is reported
+        seen.append((kwargs["checkpoint_every"], kwargs["checkpoint_seconds"]))
+        raise RuntimeError("not run here")
+
+    monkeypatch.setattr(shrinkwarp.run, "run_ensemble", spy)
+    argv = ["dt", "--radius", "4", "--samples", "1", "--device", "cpu", "--adhesions", "0.08", "--quiet",
+            "--work", str(tmp_path / "work"), "--out", str(tmp_path / "out"), "--cases", "a0p08_rate1e-05"]
+    assert main(argv) == 1 and main(argv + ["--checkpoint-every", "5"]) == 1
+    assert seen == [(0, 60.0), (5, 0.0)] and "not run here" in capsys.readouterr().err
+    for bad in (["--checkpoint-seconds", "-1"], ["--checkpoint-every", "-2"]):
+        with pytest.raises(SystemExit):
+            main(argv + bad)
+    assert len(seen) == 2
+
+
 def test_validation_analyses_a_finished_raw_file_instead_of_rerunning_it(tmp_path, capsys):
     """A case whose raw file finished but whose analysis did not (a kill, a failed analysis) is
     analysed from that file next time, not simulated again."""
