@@ -16,7 +16,9 @@ import time
 
 import numpy as np
 
-__all__ = ["byte_model", "copy_bandwidth", "run_benchmark"]
+__all__ = ["BENCH_C_DT", "byte_model", "copy_bandwidth", "run_benchmark"]
+
+BENCH_C_DT = 0.1  # the time-step factor of every benchmark (see run_benchmark)
 
 
 def byte_model(model) -> dict:
@@ -165,8 +167,11 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
 
     init_warp()
     dev = wp.get_device(device)
+    # c_dt pinned at 0.1 (the default until 2026-12-24): a step costs the same at any time step,
+    # but the cracked state the drive reaches and the damage the timed steps add depend on it, and
+    # every bench file so far was made at 0.1
     params = Params(radius=radius, samples=samples, device=device, precision=precision, rate=rate,
-                    d_max=0.95, eps_max=0.9, snapshot_damages=(), chunk_steps=chunk, seed=seed)
+                    d_max=0.95, eps_max=0.9, snapshot_damages=(), chunk_steps=chunk, seed=seed, c_dt=BENCH_C_DT)
     # the graph keeps pointers to the arrays, so changing the rate between phases is safe
     t0 = time.perf_counter()
     lattices, seeds, omegas = build_lattices(params)
@@ -229,6 +234,7 @@ def run_benchmark(*, radius=30.0, samples=100, device="cuda:0", steps=2000, prec
         "precision": precision,
         # the cracked phase's contact work depends on them (files without the key: rest outlines)
         "contact_outlines": params.contact_outlines,
+        "c_dt": params.c_dt,  # (files without the key: 0.1)
         "cells": model.num_cells,
         "beams": model.num_beams,
         "lattice_seconds": lattice_time,

@@ -29,6 +29,7 @@ def test_bench_script(capsys, monkeypatch, tmp_path):
     assert result["contact_forces_max_registers"] == 64 and result["step_cells_max_registers"] is None
     assert result["register_caps_applied"] is False
     assert result["contact_outlines"] == "shrunk"  # the package default, recorded
+    assert result["c_dt"] == 0.1  # pinned, not the package default: the states of earlier benches
 
 
 def test_bench_compares_the_contact_screen(capsys, monkeypatch, tmp_path):
