@@ -20,7 +20,7 @@ import sys
 import numpy as np
 
 
-def census(*, radius, samples, adhesion, outlines, device, drive_rate, relax, damages, seed=0) -> list[dict]:
+def census(*, radius, samples, adhesion, outlines, device, drive_rate, relax, damages, seed=0, c_dt=0.1) -> list[dict]:
     import warp as wp
 
     from shrinkwarp.bench import _damage, _set_rate
@@ -32,7 +32,7 @@ def census(*, radius, samples, adhesion, outlines, device, drive_rate, relax, da
 
     init_warp()
     params = Params(radius=radius, samples=samples, device=device, adhesion=adhesion, contact_outlines=outlines,
-                    d_max=0.95, eps_max=0.9, snapshot_damages=(), seed=seed)
+                    d_max=0.95, eps_max=0.9, snapshot_damages=(), seed=seed, c_dt=c_dt)
     lattices, seeds, omegas = build_lattices(params)
     solver = Solver(build_model(lattices, params, lattice_seeds=seeds, omega_max=omegas))
     m = solver.model
@@ -89,6 +89,9 @@ def main(argv=None) -> int:
     parser.add_argument("--relax", type=int, default=1000, help="steps at the default rate before each count")
     parser.add_argument("--damages", default="0.1,0.2,0.3,0.4", help="comma-separated damages to count at")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--c-dt", type=float, default=0.1,
+                        help="time-step factor (default 0.1, not the package's 0.2: the states of the census "
+                             "files made before 2026-12-24)")
     parser.add_argument("-o", "--output", default=None, help="JSON file")
     args = parser.parse_args(argv)
     try:
@@ -97,8 +100,15 @@ def main(argv=None) -> int:
         parser.error(f"--damages must be comma-separated numbers, got {args.damages!r}")
     if not all(0 < d < 0.95 for d in damages):
         parser.error("--damages must lie in (0, 0.95)")
+    from shrinkwarp.params import Params
+
+    try:
+        Params(c_dt=args.c_dt)
+    except ValueError as err:
+        parser.error(f"--c-dt: {err}")
     rows = census(radius=args.radius, samples=args.samples, adhesion=args.adhesion, outlines=args.outlines,
-                  device=args.device, drive_rate=args.drive_rate, relax=args.relax, damages=damages, seed=args.seed)
+                  device=args.device, drive_rate=args.drive_rate, relax=args.relax, damages=damages, seed=args.seed,
+                  c_dt=args.c_dt)
     for r in rows:
         print(f"d {r['damage']:.3f}: {r['broken']} of {r['beams']} beams broken, {r['candidates']} candidates, "
               f"{r['kept']} kept by the screen, {r['overlapping']} overlapping")
