@@ -45,7 +45,6 @@ timeout "$limit" "$python" -m shrinkwarp.cli sweep "$campaign" --serial --jobs "
 status=$?
 echo "sweep: exit $status after $(( $(date +%s) - t0 )) s" | tee -a "$log"
 made=()
-names=()
 for run in "$folder"/*.h5; do
   [ -f "$run" ] || continue
   name=$(basename "${run%.h5}")
@@ -57,7 +56,6 @@ for run in "$folder"/*.h5; do
   [ "$lean" -nt "$run" ] || { rm -f "$lean"; "$python" -m shrinkwarp.cli lean "$run" -o "$lean" >> "$log" 2>&1; }
   if [ "$stats" -nt "$run" ] && [ "$lean" -nt "$run" ]; then
     made+=("lean/$name.h5")
-    names+=("$name")
   else
     echo "campaign_slice: $name: its statistics or lean file could not be made (see $log): not packed" | tee -a "$log" >&2
   fi
@@ -76,7 +74,7 @@ if [ ${#made[@]} -gt 0 ]; then
   rm -f "$out"/lean.tmp.part.*
   if ( set -o pipefail; (cd "$folder" && tar cf - "${made[@]}") | split -b 15m -d - "$out/lean.tmp.part." ); then
     for part in "$out"/lean.tmp.part.*; do mv "$part" "$out/lean.tar.part.${part##*lean.tmp.part.}"; done
-    for name in "${names[@]}"; do touch "$folder/shipped/$name"; done
+    for lean in "${made[@]}"; do name=${lean#lean/}; touch "$folder/shipped/${name%.h5}"; done
   else
     echo "campaign_slice: packing the lean files failed (see $log): none is marked shipped" | tee -a "$log" >&2
   fi

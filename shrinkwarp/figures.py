@@ -345,18 +345,16 @@ def read_pattern(path, realisation: int = 0) -> Pattern:
                 raise RunFileError(f"{path}: {g.name}/{name} is missing")
             return default
 
+        shapes = ("cell_centroid", "cell_vertex_start", "vertex_position", "cell_generator", "beam_cells",
+                  "beam_width", "beam_edge")
         if f.attrs.get("lean", False):
             from .lean import rebuilt_lattice
 
             rebuilt = rebuilt_lattice(path, dict(f.attrs), g)
-            geometry = {name: getattr(rebuilt, name) for name in
-                        ("cell_centroid", "cell_vertex_start", "vertex_position", "cell_generator", "beam_width",
-                         "beam_edge", "beam_cells")}
-            geometry["cell_area"] = lat["cell_area"][()]  # the run's areas, as the statistics take them
+            geometry = {name: getattr(rebuilt, name) for name in shapes}
         else:
-            geometry = {name: read(lat, name) for name in
-                        ("cell_centroid", "cell_vertex_start", "vertex_position", "cell_generator", "cell_area",
-                         "beam_cells", "beam_width", "beam_edge")}
+            geometry = {name: read(lat, name) for name in shapes}
+        geometry["cell_area"] = read(lat, "cell_area")  # a lean file's too: the areas the statistics take
         n = len(geometry["cell_area"])
         mode = attr_text(f.attrs.get("mode", "simulation"))
         return Pattern(

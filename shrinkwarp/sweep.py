@@ -46,7 +46,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .params import PARAM_NAMES, Params, ParameterError, describe_differences, read_toml
+from .params import DYNAMIC_SOLVER_VERSION, PARAM_NAMES, Params, ParameterError, describe_differences, read_toml
 
 __all__ = ["Job", "cuda_device_for", "done_elsewhere", "expand_jobs", "load_campaign", "run_job", "run_serial",
            "run_sweep", "select_jobs", "sweep_timing"]
@@ -363,8 +363,6 @@ def run_job(job: Job) -> dict:
     # wall_time, solve_time and cell_steps are this call's (a resumed job's earlier attempts are
     # in run_wall_time, the run file's total); the parameters tell the dry run which job of a later
     # campaign file this was (names repeat when a job's size or parameters change)
-    from .params import DYNAMIC_SOLVER_VERSION
-
     return {"job": job.name, "status": "resumed" if resume else "ran", "wall_time": finished - started,
             "run_wall_time": summary.wall_time, "solve_time": summary.solve_time,
             "cell_steps": round(summary.cell_steps_per_second * summary.solve_time),
