@@ -200,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--throughput", action="append", default=None, metavar="RATE|FILE.json",
                     help="for the dry run's time estimate: cell-steps per second of one worker, a `shrinkwarp bench` "
                          "JSON file (its two phases, as many steps in each: the harmonic mean of their rates), or a "
-                         "`sweep --record` file (the cell-steps per second of solve time its jobs reached, per radius "
+                         "`sweep --record` file (the cell-steps per second of wall time its jobs reached, per radius "
                          "and device kind, for jobs of those; "
                          "low where slices shared a GPU); may be given several times, records taking precedence")
     sw.add_argument("--done", action="append", default=None, metavar="STATS",
@@ -648,10 +648,12 @@ def _device_kind(device: str) -> str:
 def _throughputs(texts, campaign_jobs):
     """The dry run's throughputs from the --throughput arguments: one rate (the last number or
     bench file given; None without one); from the `sweep --record` files given, the cell-steps
-    per second of solve time per (device kind, radius), pooled over their jobs that ran or
+    per second of wall time per (device kind, radius), pooled over their jobs that ran or
     resumed (a job recorded in several files, as a resumed one is, counts each time); and per job
-    of ``campaign_jobs`` (name -> Job) its recorded (cell-steps, solve time), pooled over the
-    records of that job. A record names its job's parameters (since 2026-12-24): it counts for a
+    of ``campaign_jobs`` (name -> Job) its recorded (cell-steps, wall time), pooled over the
+    records of that job. A job's wall time in its call counts what a slice of the campaign
+    spends on it: building its lattices, setting up the solver and writing the run file besides
+    the solve (which a record without the wall time gives instead). A record names its job's parameters (since 2026-12-24): it counts for a
     job of that name only if they are the job's (the device and chunk length aside), and for the
     rate of its own radius either way. An older record, without them, cannot tell its job from a
     later one of the same name (another size, another time step): it only rates the radius of
@@ -671,7 +673,9 @@ def _throughputs(texts, campaign_jobs):
                 for r in data["records"] + data.get("earlier", []):
                     if r["status"] not in ("ran", "resumed"):
                         continue
-                    cells, secs = float(r["cell_steps"]), float(r["solve_time"])
+                    # the job's wall time in that call (its lattices, set-up and run file included:
+                    # 8-50 % beyond the solve time on an H100, 2026-12-25), else an old record's solve time
+                    cells, secs = float(r["cell_steps"]), float(r.get("wall_time") or r["solve_time"])
                     if not (cells > 0 and secs > 0 and math.isfinite(cells / secs)):
                         continue
                     job = campaign_jobs.get(r["job"])
