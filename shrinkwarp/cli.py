@@ -674,7 +674,7 @@ def _throughputs(texts, campaign_jobs):
                     if r["status"] not in ("ran", "resumed"):
                         continue
                     # the job's wall time in that call (its lattices, set-up and run file included:
-                    # 8-50 % beyond the solve time on an H100, 2026-12-25), else an old record's solve time
+                    # 15-51 % beyond the solve time on an H100, 2026-12-25), else an old record's solve time
                     cells, secs = float(r["cell_steps"]), float(r.get("wall_time") or r["solve_time"])
                     if not (cells > 0 and secs > 0 and math.isfinite(cells / secs)):
                         continue
