@@ -725,11 +725,15 @@ def comparison_table(ctx) -> str:
         below = [h for h in stats.get("distributions", []) if float(h["damage"]) < d_c and "power_law_tau" in h]
         if below:
             h = max(below, key=lambda h: float(h["damage"]))
-            # the error over resampled realisations where the file has it (the likelihood's own
+            # the fit on the range the KS distance chose where the file has it (from 2.5 cell
+            # masses the range takes in the hump of fragments of a typical size below d_c); the
+            # error over resampled realisations where the file has it (the likelihood's own
             # error takes the fragments as independent)
-            boot = "bootstrap_power_law_tau_err" in h
-            err = float(h["bootstrap_power_law_tau_err"] if boot else h.get("power_law_tau_err", math.nan))
-            tau = (f"{_pm(float(h['power_law_tau']), err)} at d = {float(h['damage']):.3f}, R = {radius:g}"
+            pre = "ks_" if "ks_power_law_tau" in h else ""
+            boot = f"{pre}bootstrap_power_law_tau_err" in h
+            err = float(h[f"{pre}bootstrap_power_law_tau_err"] if boot else h.get(f"{pre}power_law_tau_err", math.nan))
+            where = (f"on [{float(h['ks_m_min']):.3g}, {float(h['m_max']):.3g}] (KS), " if pre else "")
+            tau = (f"{_pm(float(h[f'{pre}power_law_tau']), err)} {where}at d = {float(h['damage']):.3f}, R = {radius:g}"
                    + ("" if boot else " (error of independent fragments)"))
         elif "distributions_note" in stats["attrs"]:
             tau = f"no p(m) at R = {radius:g}: its statistics were pooled from statistics files"

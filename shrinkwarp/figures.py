@@ -967,7 +967,9 @@ def fig10_mass_distributions(stats: dict, fig):
     """Fig. 10: p(m) at the damages the statistics hold, with the log-normal and power-law fits.
 
     Fits are drawn on their range [m_min, m_max], scaled by the fraction of all fragments inside
-    it (each fit is normalised on its range); solid: log-normal, dashed: power law m^-tau.
+    it (each fit is normalised on its range); solid: log-normal, dashed: power law m^-tau, on the
+    range whose lower end the Kolmogorov-Smirnov distance chose where the statistics hold that fit
+    (``ks_power_law``), else on the log-normal's.
     """
     from .analysis import distributions as dist
 
@@ -991,9 +993,15 @@ def fig10_mass_distributions(stats: dict, fig):
         hi = hi if np.isfinite(hi) else float(np.asarray(h["edges"])[-1])
         m = np.geomspace(lo, hi, 100)
         frac = float(h["n"]) / max(int(counts.sum()), 1)
+        # the power law on the range the KS distance chose where the file has it (a fixed lower
+        # end takes in the hump of fragments of a typical size below d_c), else on the fit range
+        ks = "ks_power_law_tau" in h
+        tau, pl_lo = (float(h["ks_power_law_tau"]), float(h["ks_m_min"])) if ks else (float(h["power_law_tau"]), lo)
+        pl_m = np.geomspace(pl_lo, hi, 100)
+        pl_frac = float(h["ks_n"]) / max(int(counts.sum()), 1) if ks else frac
         try:
-            ax.plot(m, frac * dist.pdf_power_law(m, float(h["power_law_tau"]), lo, hi), color=colour, ls="--", lw=1,
-                    label=rf"$\tau$ = {float(h['power_law_tau']):.2f}")
+            ax.plot(pl_m, pl_frac * dist.pdf_power_law(pl_m, tau, pl_lo, hi), color=colour, ls="--", lw=1,
+                    label=rf"$\tau$ = {tau:.2f}" + (rf" (m $\geq$ {pl_lo:.3g}, KS)" if ks else ""))
         except ValueError:
             pass
         try:

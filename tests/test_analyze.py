@@ -43,6 +43,12 @@ def test_analyze_writes_stats_and_pictures(perc_file, tmp_path, capsys):
     # 0.5, 1 and 1.5 d_c by default; 1.5 d_c lies beyond d_max = 0.9 and is reported as skipped
     assert [round(d["damage"] / crit["d_c"], 6) for d in stats["distributions"]] == [0.5, 1.0]
     assert "skipped: beyond the smallest final damage" in capsys.readouterr().out
+    # beside the fit from 2.5 cell masses, the power law on the range the KS distance chose
+    fitted = [d for d in stats["distributions"] if "power_law_tau" in d]
+    assert fitted and all("ks_power_law_tau" in d for d in fitted)
+    for d in fitted:
+        assert 2.5 <= d["ks_m_min"] <= d["fit_m_max"] / 4 and d["ks_n"] >= 50 and d["ks_candidates"] >= 1
+        assert d["ks_bootstrap_power_law_tau_err"] > 0 and 0 < d["ks_distance"] < 1
     for png in ("curves", "pm", "pattern"):
         assert (tmp_path / f"stats_{png}.png").stat().st_size > 10_000
 

@@ -15,6 +15,8 @@ from shrinkwarp.analysis.distributions import (
     log_histogram,
     pdf_lognormal,
     pdf_power_law,
+    power_law_ks_distance,
+    select_power_law_range,
 )
 
 MU, SIGMA, N = 2.0, 0.7, 20000
@@ -431,3 +433,50 @@ def test_realisation_bootstrap_of_the_fits_sees_correlated_fragments():
         assert np.isfinite(boot["lognormal_mu_err"]) and np.isfinite(boot["lognormal_sigma_err"])
     # one pooled array: no realisations to resample
     assert "bootstrap" not in mass_distribution(np.concatenate(same), m_min=2.5, m_max=300.0, n_boot=100)
+
+
+# --------------------------------------------------------------------------- the KS range
+
+
+@pytest.mark.parametrize("tau", [1.5, 2.0, 2.5])
+def test_ks_distance_is_scipy_kstest_against_the_fitted_law(tau):
+    m = power_law_sample(np.random.default_rng(5), tau, 3000, m_min=3.0, m_max=3000.0)
+    fit = fit_power_law(m, m_min=5.0, m_max=2000.0)
+    inside = m[(m >= 5.0) & (m <= 2000.0)]
+    expected = stats.kstest(inside, lambda x: power_law_cdf(x, fit.tau, 5.0, 2000.0)).statistic
+    assert power_law_ks_distance(m, fit) == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_ks_range_of_a_pure_power_law_starts_low_and_finds_its_exponent():
+    m = power_law_sample(np.random.default_rng(6), 2.0, 20000, m_min=2.5, m_max=5000.0)
+    chosen = select_power_law_range(m, m_max=5000.0, m_lo=2.5)
+    assert chosen.m_min < 50.0  # a single power law down to m_lo: no reason to start high
+    assert within(chosen.fit.tau, 2.0, chosen.fit.tau_err)
+    assert chosen.fit.m_min == chosen.m_min and chosen.fit.m_max == 5000.0 and chosen.candidates > 10
+    assert chosen.ks_distance == pytest.approx(power_law_ks_distance(m, chosen.fit))
+
+
+def test_ks_range_starts_above_a_hump_that_a_fixed_range_takes_in():
+    # fragments of a typical size (a log-normal hump near 40) under a power-law tail of tau = 2,
+    # as in a layer below d_c: the fit from 2.5 is ruined by the hump, the KS range is not
+    rng = np.random.default_rng(7)
+    m = np.concatenate([rng.lognormal(math.log(40.0), 0.5, 20000),
+                        power_law_sample(rng, 2.0, 8000, m_min=100.0, m_max=5000.0)])
+    fixed = fit_power_law(m, m_min=2.5, m_max=5000.0)
+    assert abs(fixed.tau - 2.0) > 0.5
+    chosen = select_power_law_range(m, m_max=5000.0, m_lo=2.5)
+    assert chosen.m_min >= 100.0
+    assert within(chosen.fit.tau, 2.0, chosen.fit.tau_err)
+
+
+def test_ks_range_refuses_what_it_cannot_choose():
+    m = power_law_sample(np.random.default_rng(8), 2.0, 200, m_min=2.5, m_max=100.0)
+    with pytest.raises(ValueError, match="leaves no range"):
+        select_power_law_range(m, m_max=8.0, m_lo=2.5)  # m_max / 4 < m_lo
+    with pytest.raises(ValueError, match="leaves 5000 masses"):
+        select_power_law_range(m, m_max=100.0, m_lo=2.5, min_points=5000)
+    for bad in ({"min_span": 1.0}, {"per_decade": 0}, {"min_points": 3}):
+        with pytest.raises(ValueError):
+            select_power_law_range(m, m_max=100.0, m_lo=2.5, **bad)
+    with pytest.raises(ValueError, match="required"):
+        select_power_law_range(m, m_max=None, m_lo=2.5)

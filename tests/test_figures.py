@@ -286,6 +286,12 @@ def test_figure_functions_take_loaded_data(drawn, campaign):
     perc = read_stats(out / "stats" / "perc_radius12_stats.h5")
     fig = figures.fig10_mass_distributions(perc, Figure())
     assert any(line.get_linestyle() == "--" for line in fig.axes[0].lines)  # a power-law fit drawn
+    # ... on the range the KS distance chose, where the statistics hold that fit
+    ks = [d for d in perc["distributions"] if "ks_power_law_tau" in d]
+    labels = [line.get_label() for line in fig.axes[0].lines if line.get_linestyle() == "--"]
+    assert ks and all(f"{d['ks_m_min']:.3g}, KS)" in " ".join(labels) for d in ks)
+    starts = sorted(line.get_xdata()[0] for line in fig.axes[0].lines if line.get_linestyle() == "--")
+    assert starts == pytest.approx(sorted(d["ks_m_min"] for d in ks))
     pattern = figures.read_pattern(campaign / "tiny_adhesion0.08_radius8_s00002.h5", 1)
     assert pattern.index == 3 and pattern.intact_at(0.0).all()
     assert (~pattern.intact_at(0.2)).sum() == int(np.floor(0.2 * pattern.num_beams + 1e-9))
@@ -361,3 +367,20 @@ def test_a_point_finds_its_run_from_the_statistics_folder(tmp_path, monkeypatch)
     assert source_run(Point("simulation", 8, 0.08, stats_path, unmarked, [])) is None
     monkeypatch.chdir(tmp_path)
     assert source_run(Point("simulation", 8, 0.08, stats_path, unmarked, [])) == Path("runs/r.h5")
+
+
+def test_comparison_table_takes_tau_from_the_ks_range_where_the_file_has_it():
+    from types import SimpleNamespace
+
+    from helpers import MAKE_FIGURES
+
+    def table(**extra):
+        entry = {"damage": 0.15, "m_max": 500.0, "power_law_tau": 0.7, "bootstrap_power_law_tau_err": 0.01, **extra}
+        stats = {"critical": {"d_c": 0.2, "d_c_err": 0.01}, "distributions": [entry], "attrs": {}}
+        ctx = SimpleNamespace(simulations=lambda: {("simulation", 120.0, 0.08): SimpleNamespace(stats=stats)},
+                              collapses={})
+        return [line for line in MAKE_FIGURES["comparison_table"](ctx).splitlines() if line.startswith("| tau")][0]
+
+    assert "| 0.7 ± 0.01 at d = 0.150, R = 120 |" in table()
+    ks = table(ks_power_law_tau=2.05, ks_bootstrap_power_law_tau_err=0.03, ks_m_min=63.1)
+    assert "| 2.05 ± 0.03 on [63.1, 500] (KS), at d = 0.150, R = 120 |" in ks

@@ -14,6 +14,9 @@ and a power law p(m) ~ m^-tau (tau ~ 2) over a range of m below it. This module 
   Newman, SIAM Review 51, 661 (2009), "CSN" below, for m_max = None);
 * :func:`compare_fits`: both fits on the same data and range, AIC, Akaike weights and the Vuong
   likelihood-ratio test of CSN section 5;
+* :func:`select_power_law_range`: the lower end of a power-law range below a given m_max, chosen
+  as in CSN section 3.3 (the fit closest to the data by the Kolmogorov-Smirnov distance), and
+  :func:`power_law_ks_distance`, that distance for one fit;
 * :func:`pdf_lognormal`, :func:`pdf_power_law`: the fitted densities, normalised on the fit range,
   for drawing fitted lines over histograms.
 
@@ -45,6 +48,9 @@ __all__ = [
     "fit_lognormal",
     "fit_power_law",
     "compare_fits",
+    "PowerLawRange",
+    "select_power_law_range",
+    "power_law_ks_distance",
     "pdf_lognormal",
     "pdf_power_law",
 ]
@@ -708,6 +714,99 @@ def fit_power_law(masses, *, m_min, m_max=None, discrete: bool = False) -> Power
         tau=float(tau), tau_err=float(tau_err), log_likelihood=loglik, aic=2.0 - 2.0 * loglik,
         n=n, m_min=lo, m_max=hi,
     )
+
+
+def _power_law_cdf(m: np.ndarray, tau: float, m_min: float, m_max: float | None) -> np.ndarray:
+    """CDF on [m_min, m_max] of the power law normalised there (``_power_law_logpdf``)."""
+    t = np.log(m / m_min)
+    a = 1.0 - tau
+    if m_max is None:  # tau > 1
+        return -np.expm1(a * t)
+    big_l = math.log(m_max / m_min)
+    if abs(a * big_l) < 1e-10:
+        return t / big_l
+    return np.expm1(a * t) / math.expm1(a * big_l)
+
+
+def power_law_ks_distance(masses, fit: PowerLawFit) -> float:
+    """Kolmogorov-Smirnov distance, max |S(m) - P(m)|, between the masses in ``fit``'s range
+    [m_min, m_max] (their empirical CDF S) and the fitted power law's CDF P on that range (CSN
+    eq. 3.9)."""
+    m = np.sort(_select(_as_masses(masses), fit.m_min, fit.m_max))
+    model = _power_law_cdf(m, fit.tau, fit.m_min, fit.m_max)
+    i = np.arange(1, m.size + 1)
+    return float(max(np.max(i / m.size - model), np.max(model - (i - 1) / m.size)))
+
+
+@dataclass(frozen=True)
+class PowerLawRange:
+    """The lower end of a power-law range that ``select_power_law_range`` chose.
+
+    Attributes:
+        m_min: The chosen lower end.
+        ks_distance: Kolmogorov-Smirnov distance of the masses in [m_min, m_max] to the power
+            law fitted to them (the smallest over the candidates).
+        fit: The power-law fit on [m_min, m_max].
+        candidates: How many lower ends were tried (those leaving enough masses in range).
+    """
+
+    m_min: float
+    ks_distance: float
+    fit: PowerLawFit
+    candidates: int
+
+
+def select_power_law_range(masses, *, m_max, m_lo, min_span: float = 4.0, per_decade: int = 20,
+                           min_points: int = 50) -> PowerLawRange:
+    """Choose the lower end of a power law's range below ``m_max`` by the method of CSN section
+    3.3: of the candidates m_lo * 10^(k / per_decade) (k = 0, 1, ...) up to m_max / min_span that
+    leave at least ``min_points`` masses in [m_min, m_max], the one whose power-law fit on that
+    range lies closest to the masses there by the Kolmogorov-Smirnov distance.
+
+    A fixed lower end takes in whatever lies above it: fragments of a typical size make a hump
+    that a power law fitted across it cannot describe (its exponent then depends on the range,
+    not on the tail). The KS choice starts the range where the masses follow one power law up
+    to m_max. The upper end stays fixed (truncation, as in ``fit_power_law``), unlike CSN's
+    unbounded tail.
+
+    Raises:
+        ValueError: For invalid masses or bounds, or when no candidate leaves ``min_points``
+            masses in its range (or none can be fitted).
+    """
+    arr = _as_masses(masses)
+    lo = _as_bound(m_lo, "m_lo")
+    hi = _as_bound(m_max, "m_max")
+    if lo is None or hi is None:
+        raise ValueError("m_lo and m_max are required")
+    if not (min_span > 1.0 and math.isfinite(min_span)):
+        raise ValueError(f"min_span must be a finite number > 1, got {min_span!r}")
+    if not (isinstance(per_decade, (int, np.integer)) and per_decade >= 1):
+        raise ValueError(f"per_decade must be an integer >= 1, got {per_decade!r}")
+    if not (isinstance(min_points, (int, np.integer)) and min_points >= MIN_FIT_POINTS):
+        raise ValueError(f"min_points must be an integer >= {MIN_FIT_POINTS}, got {min_points!r}")
+    top = hi / min_span
+    if not lo <= top:
+        raise ValueError(f"m_lo ({lo:g}) leaves no range of a factor {min_span:g} below m_max ({hi:g})")
+    count = int(math.floor(per_decade * math.log10(top / lo) + 1e-9)) + 1
+    best, tried = None, 0
+    inside = arr[arr <= hi]
+    for k in range(count):
+        start = lo * 10.0 ** (k / per_decade)
+        if int(np.count_nonzero(inside >= start)) < min_points:
+            break  # fewer still above the next ones
+        try:
+            fit = fit_power_law(inside, m_min=start, m_max=hi)
+        except ValueError:
+            continue
+        tried += 1
+        distance = power_law_ks_distance(inside, fit)
+        if best is None or distance < best.ks_distance:
+            best = PowerLawRange(m_min=float(start), ks_distance=distance, fit=fit, candidates=0)
+    if best is None:
+        raise ValueError(
+            f"no lower end in [{lo:g}, {top:g}] leaves {min_points} masses below m_max ({hi:g}) to fit"
+        )
+    return PowerLawRange(m_min=best.m_min, ks_distance=best.ks_distance, fit=best.fit, candidates=tried)
 
 
 # --------------------------------------------------------------------------- comparison

@@ -29,8 +29,11 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                     distributions_note says why) attrs damage, fit range, log-normal mu, sigma (+ errors), power-law tau
                     (+ error), log-likelihoods, AIC of both, preferred; bootstrap_power_law_tau_err,
                     bootstrap_lognormal_mu_err, bootstrap_lognormal_sigma_err (over resampled
-                    realisations), bootstrap_n_boot, bootstrap_failed; datasets edges, centres,
-                    density, density_err, counts
+                    realisations), bootstrap_n_boot, bootstrap_failed; the power law on the
+                    range whose lower end the KS distance chose (``ks_power_law``; files written
+                    since 2026-12-25): ks_m_min, ks_power_law_tau, ks_power_law_tau_err, ks_n,
+                    ks_distance, ks_candidates, ks_bootstrap_power_law_tau_err, or ks_error;
+                    datasets edges, centres, density, density_err, counts
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ from .ensemble import CURVES, critical_damage, ensemble_curves
 from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_runs
 
-__all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "resolve_source", "pooled_masses",
+__all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "resolve_source", "pooled_masses", "ks_power_law",
            "mass_distribution", "strain_at_damage", "realisation_records", "write_body"]
 
 STATS_FORMAT = "shrinkwarp.stats"
@@ -135,7 +138,10 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
     ``pm_damages`` defaults to 0.5 d_c, d_c and 1.5 d_c (those reached by every realisation).
     The power-law fit covers [2.5 cell masses, <M_max^2nd>(d)] (the paper notes the cutoff of the
     power-law regime sits near <M_max^2nd>; the range also keeps the largest fragments out);
-    the log-normal is fitted on the same range so that the two can be compared by AIC.
+    the log-normal is fitted on the same range so that the two can be compared by AIC. A second
+    power-law fit (``entry["ks"]``, ``ks_power_law``) starts where the Kolmogorov-Smirnov
+    distance puts the lower end (at least 2.5, at most <M_max^2nd> / 4): below d_c the layers
+    hold a hump of fragments of a typical size that the first fit's range takes in.
     Realisations that diverged are left out (``run.excluded``). ``path`` may also be a list of
     run files, the jobs of one grid point of a sweep, which are pooled (``load_runs``).
     """
@@ -165,11 +171,44 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
         else:
             # n_boot refits: both fits of a million fragments take 0.09 s on the 2-core development machine
             entry = mass_distribution(masses, m_min=m_min, m_max=second, n_boot=n_boot, seed=seed)
+            entry["ks"] = ks_power_law(masses, m_lo=m_min, m_max=second, n_boot=n_boot, seed=seed)
         entry["damage"] = float(d)
         distributions.append(entry)
     return Analysis(
         run=run, curves=curves, critical=critical, distributions=distributions, step=step, skipped_damages=skipped
     )
+
+
+def ks_power_law(masses, *, m_lo: float, m_max: float, n_boot: int = 200, seed: int = 0) -> dict:
+    """The power law on [m_min, m_max] whose lower end ``distributions.select_power_law_range``
+    chooses (at least ``m_lo``): ``m_min``, ``power_law_tau``, ``power_law_tau_err`` (the
+    likelihood's), ``n``, ``distance`` (KS), ``candidates``, and ``bootstrap_power_law_tau_err``:
+    half the 16-84 % range of tau refitted on [m_min, m_max] to the fragments of resampled
+    realisations (``masses`` a list of one array per realisation; the lower end is not chosen
+    again in each resample); or ``error``, in words, where no range could be chosen."""
+    from . import distributions as dist
+
+    groups = masses if isinstance(masses, list) else [masses]
+    pooled = np.concatenate(groups)
+    try:
+        chosen = dist.select_power_law_range(pooled, m_max=m_max, m_lo=m_lo)
+    except ValueError as exc:
+        return {"error": str(exc)}
+    fit = chosen.fit
+    out = {"m_min": chosen.m_min, "power_law_tau": fit.tau, "power_law_tau_err": fit.tau_err, "n": fit.n,
+           "distance": chosen.ks_distance, "candidates": chosen.candidates}
+    if n_boot >= 2 and len(groups) >= 2:
+        rng = np.random.default_rng(seed)
+        taus = []
+        for _ in range(n_boot):
+            m = np.concatenate([groups[k] for k in rng.integers(0, len(groups), len(groups))])
+            try:
+                taus.append(dist.fit_power_law(m, m_min=chosen.m_min, m_max=m_max).tau)
+            except ValueError:  # too few fragments in range in this resample
+                continue
+        out["bootstrap_power_law_tau_err"] = (float(np.subtract(*np.percentile(taus, [84, 16])) / 2)
+                                              if len(taus) >= 2 else float("nan"))
+    return out
 
 
 def strain_at_damage(break_strain, num_beams: int, damage):
@@ -310,6 +349,8 @@ def write_body(f, curves, records: dict, crit, distributions) -> None:
                 h.attrs[key] = value
             for key, value in entry.get("bootstrap", {}).items():
                 h.attrs[f"bootstrap_{key}"] = value
+            for key, value in entry.get("ks", {}).items():
+                h.attrs[f"ks_{key}"] = value
         else:
             h.attrs["fit_error"] = entry["fit_error"]
 
