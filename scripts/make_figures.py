@@ -729,12 +729,20 @@ def comparison_table(ctx) -> str:
             # masses the range takes in the hump of fragments of a typical size below d_c); the
             # error over resampled realisations where the file has it (the likelihood's own
             # error takes the fragments as independent)
-            pre = "ks_" if "ks_power_law_tau" in h else ""
-            boot = f"{pre}bootstrap_power_law_tau_err" in h
-            err = float(h[f"{pre}bootstrap_power_law_tau_err"] if boot else h.get(f"{pre}power_law_tau_err", math.nan))
-            where = (f"on [{float(h['ks_m_min']):.3g}, {float(h['m_max']):.3g}] (KS), " if pre else "")
-            tau = (f"{_pm(float(h[f'{pre}power_law_tau']), err)} {where}at d = {float(h['damage']):.3f}, R = {radius:g}"
-                   + ("" if boot else " (error of independent fragments)"))
+            from shrinkwarp.analysis.stats import KS_MIN_P, ks_power_law_accepted
+
+            pre = "ks_" if "ks_power_law_tau" in h or "ks_error" in h else ""
+            at = f"at d = {float(h['damage']):.3f}, R = {radius:g}"
+            if pre and not ks_power_law_accepted(h):
+                why = (h["ks_error"] if "ks_error" in h else "its lower end on the last candidate"
+                       if int(h.get("ks_on_edge", 0)) else f"KS p = {float(h['ks_p_value']):.2g} < {KS_MIN_P:g}")
+                tau = f"no power-law range {at} ({why})"
+            else:
+                boot = f"{pre}bootstrap_power_law_tau_err" in h
+                err = float(h[f"{pre}bootstrap_power_law_tau_err"] if boot else h.get(f"{pre}power_law_tau_err", math.nan))
+                where = (f"on [{float(h['ks_m_min']):.3g}, {float(h['m_max']):.3g}] (KS), " if pre else "")
+                tau = (f"{_pm(float(h[f'{pre}power_law_tau']), err)} {where}{at}"
+                       + ("" if boot else " (error of independent fragments)"))
         elif "distributions_note" in stats["attrs"]:
             tau = f"no p(m) at R = {radius:g}: its statistics were pooled from statistics files"
         else:

@@ -963,15 +963,17 @@ def fig9_critical_shift(result, fig):
 # ----------------------------------------------------------------------------------- Fig. 10
 
 
+
 def fig10_mass_distributions(stats: dict, fig):
     """Fig. 10: p(m) at the damages the statistics hold, with the log-normal and power-law fits.
 
     Fits are drawn on their range [m_min, m_max], scaled by the fraction of all fragments inside
     it (each fit is normalised on its range); solid: log-normal, dashed: power law m^-tau, on the
     range whose lower end the Kolmogorov-Smirnov distance chose where the statistics hold that fit
-    (``ks_power_law``), else on the log-normal's.
+    (``ks_power_law``; not drawn where ``ks_power_law_accepted`` says no), else on the log-normal's.
     """
     from .analysis import distributions as dist
+    from .analysis.stats import ks_power_law_accepted
 
     _check_stats(stats, "fig10")
     entries = stats.get("distributions", [])
@@ -994,20 +996,29 @@ def fig10_mass_distributions(stats: dict, fig):
         m = np.geomspace(lo, hi, 100)
         frac = float(h["n"]) / max(int(counts.sum()), 1)
         # the power law on the range the KS distance chose where the file has it (a fixed lower
-        # end takes in the hump of fragments of a typical size below d_c), else on the fit range
-        ks = "ks_power_law_tau" in h
-        tau, pl_lo = (float(h["ks_power_law_tau"]), float(h["ks_m_min"])) if ks else (float(h["power_law_tau"]), lo)
-        pl_m = np.geomspace(pl_lo, hi, 100)
-        pl_frac = float(h["ks_n"]) / max(int(counts.sum()), 1) if ks else frac
-        try:
-            ax.plot(pl_m, pl_frac * dist.pdf_power_law(pl_m, tau, pl_lo, hi), color=colour, ls="--", lw=1,
-                    label=rf"$\tau$ = {tau:.2f}" + (rf" (m $\geq$ {pl_lo:.3g}, KS)" if ks else ""))
-        except ValueError:
-            pass
+        # end takes in the hump of fragments of a typical size below d_c), not drawn where the
+        # data reject it there or its range is the limits' (``ks_power_law_accepted``); files
+        # without it: the power law on the log-normal's range
+        ks = "ks_power_law_tau" in h or "ks_error" in h
+        if not ks:
+            tau, pl_lo, pl_frac, why = float(h["power_law_tau"]), lo, frac, ""
+        elif ks_power_law_accepted(h):
+            tau, pl_lo = float(h["ks_power_law_tau"]), float(h["ks_m_min"])
+            pl_frac, why = float(h["ks_n"]) / max(int(counts.sum()), 1), rf" (m $\geq$ {pl_lo:.3g}, KS)"
+        else:
+            tau = None
+        if tau is not None:
+            pl_m = np.geomspace(pl_lo, hi, 100)
+            try:
+                ax.plot(pl_m, pl_frac * dist.pdf_power_law(pl_m, tau, pl_lo, hi), color=colour, ls="--", lw=1,
+                        label=rf"$\tau$ = {tau:.2f}" + why)
+            except ValueError:
+                pass
         try:
             ax.plot(m, frac * dist.pdf_lognormal(m, float(h["lognormal_mu"]), float(h["lognormal_sigma"]),
                                                  m_min=lo, m_max=hi),
-                    color=colour, ls="-", lw=1, label=f"log-normal ({h.get('preferred', '?')} preferred)")
+                    color=colour, ls="-", lw=1,
+                    label=f"log-normal, m $\\geq$ {lo:g} (AIC: {h.get('preferred', '?')})")
         except ValueError:
             pass
     ax.set_xscale("log")

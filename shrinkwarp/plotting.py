@@ -133,18 +133,18 @@ def plot_analysis(analysis, prefix) -> list:
                 m = np.geomspace(lo, hi, 100)
                 # fits are normalised on their range: scale to the fraction of all masses inside it
                 frac = comp.n / h.n_total
-                ks = entry.get("ks", {})
-                if "power_law_tau" in ks:  # the power law on the range the KS distance chose
+                from .analysis.stats import ks_power_law_accepted
+
+                ks = {f"ks_{k}": v for k, v in entry.get("ks", {}).items()}
+                if ks_power_law_accepted(ks):  # the power law on the range the KS distance chose
                     from .analysis.distributions import pdf_power_law
 
-                    pl_m = np.geomspace(ks["m_min"], hi, 100)
-                    ax.plot(pl_m, ks["n"] / h.n_total * pdf_power_law(pl_m, ks["power_law_tau"], ks["m_min"], hi),
-                            color=colour, ls="--", lw=1, label=f"tau = {ks['power_law_tau']:.2f} (m >= {ks['m_min']:.3g}, KS)")
-                else:
-                    ax.plot(m, frac * comp.power_law.pdf(m), color=colour, ls="--", lw=1,
-                            label=f"tau = {comp.power_law.tau:.2f}")
+                    lo_ks, tau = ks["ks_m_min"], ks["ks_power_law_tau"]
+                    pl_m = np.geomspace(lo_ks, hi, 100)
+                    ax.plot(pl_m, ks["ks_n"] / h.n_total * pdf_power_law(pl_m, tau, lo_ks, hi),
+                            color=colour, ls="--", lw=1, label=f"tau = {tau:.2f} (m >= {lo_ks:.3g}, KS)")
                 ax.plot(m, frac * comp.lognormal.pdf(m), color=colour, ls="-", lw=1,
-                        label=f"log-normal ({comp.preferred} preferred)")
+                        label=f"log-normal, m >= {lo:g} (AIC: {comp.preferred})")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("fragment mass m (mean cell masses)")

@@ -48,7 +48,9 @@ def test_analyze_writes_stats_and_pictures(perc_file, tmp_path, capsys):
     assert fitted and all("ks_power_law_tau" in d for d in fitted)
     for d in fitted:
         assert 2.5 <= d["ks_m_min"] <= d["fit_m_max"] / 4 and d["ks_n"] >= 50 and d["ks_candidates"] >= 1
-        assert d["ks_bootstrap_power_law_tau_err"] > 0 and 0 < d["ks_distance"] < 1
+        assert d["ks_bootstrap_power_law_tau_err"] > 0 and 0 < d["ks_distance"] < 1 and 0 <= d["ks_p_value"] <= 1
+        assert d["ks_on_edge"] in (0, 1) and d["ks_bootstrap_failed"] == 0 and "CSN" in d["ks_rule"]
+        assert d["ks_bootstrap_m_min_p16"] <= d["ks_bootstrap_m_min_p84"]
     for png in ("curves", "pm", "pattern"):
         assert (tmp_path / f"stats_{png}.png").stat().st_size > 10_000
 

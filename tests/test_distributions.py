@@ -438,13 +438,37 @@ def test_realisation_bootstrap_of_the_fits_sees_correlated_fragments():
 # --------------------------------------------------------------------------- the KS range
 
 
-@pytest.mark.parametrize("tau", [1.5, 2.0, 2.5])
-def test_ks_distance_is_scipy_kstest_against_the_fitted_law(tau):
-    m = power_law_sample(np.random.default_rng(5), tau, 3000, m_min=3.0, m_max=3000.0)
-    fit = fit_power_law(m, m_min=5.0, m_max=2000.0)
-    inside = m[(m >= 5.0) & (m <= 2000.0)]
-    expected = stats.kstest(inside, lambda x: power_law_cdf(x, fit.tau, 5.0, 2000.0)).statistic
-    assert power_law_ks_distance(m, fit) == pytest.approx(expected, rel=1e-9, abs=1e-12)
+@pytest.mark.parametrize("tau, seed, m_max", [(0.6, 1, 2000.0), (1.2, 2, 2000.0), (1.5, 3, 2000.0), (2.0, 4, 2000.0),
+                                          (2.5, 5, 2000.0), (2.0, 6, None), (3.0, 7, None)])
+def test_ks_distance_is_scipy_kstest_against_the_fitted_law(tau, seed, m_max):
+    m = power_law_sample(np.random.default_rng(seed), tau, 3000, m_min=3.0, m_max=3000.0 if m_max else None)
+    fit = fit_power_law(m, m_min=5.0, m_max=m_max)
+    inside = m[(m >= 5.0) & (m <= (m_max or np.inf))]
+    test = stats.kstest(inside, lambda x: power_law_cdf(x, fit.tau, 5.0, m_max))
+    assert power_law_ks_distance(m, fit) == pytest.approx(test.statistic, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("tau, m_max", [(-3.0, 1e4), (0.3, 1e4), (1.0, 1e4), (1.0 + 1e-12, 1e4), (2.0, 1e4),
+                                        (150.0, 1e4), (-150.0, 1e4), (2.0, None)])
+def test_power_law_cdf_integrates_the_density(tau, m_max):
+    from shrinkwarp.analysis.distributions import _power_law_cdf
+
+    top = m_max or 1e6
+    points = np.geomspace(2.0, top, 9)
+    expected = [integrate.quad(lambda x: float(pdf_power_law(x, tau, 2.0, m_max)[()]), 2.0, x,
+                               points=np.geomspace(2.0, x, 20)[1:-1], limit=400)[0] for x in points]
+    got = _power_law_cdf(points, tau, 2.0, m_max)
+    assert np.all(np.isfinite(got))  # no overflow, however steep
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+def test_candidate_lower_ends_include_both_ends():
+    from shrinkwarp.analysis.distributions import power_law_candidates
+
+    grid = power_law_candidates(2.5, 100.0, 20)
+    assert grid.size == 33 and grid[0] == 2.5 and grid[-1] == pytest.approx(2.5 * 10 ** (32 / 20))
+    np.testing.assert_allclose(np.diff(np.log10(grid)), 1 / 20)
+    assert power_law_candidates(1.0, 10.0, 5)[-1] == pytest.approx(10.0)  # an end on the grid is kept
 
 
 def test_ks_range_of_a_pure_power_law_starts_low_and_finds_its_exponent():
@@ -452,8 +476,29 @@ def test_ks_range_of_a_pure_power_law_starts_low_and_finds_its_exponent():
     chosen = select_power_law_range(m, m_max=5000.0, m_lo=2.5)
     assert chosen.m_min < 50.0  # a single power law down to m_lo: no reason to start high
     assert within(chosen.fit.tau, 2.0, chosen.fit.tau_err)
-    assert chosen.fit.m_min == chosen.m_min and chosen.fit.m_max == 5000.0 and chosen.candidates > 10
+    assert chosen.fit.m_min == chosen.m_min and chosen.fit.m_max == 5000.0
     assert chosen.ks_distance == pytest.approx(power_law_ks_distance(m, chosen.fit))
+    assert chosen.ks_p_value > 0.1 and not chosen.on_edge
+    # every candidate up to 5000 / 4 with 50 masses in range was tried, and the best of them kept
+    from shrinkwarp.analysis.distributions import power_law_candidates
+
+    grid = power_law_candidates(2.5, 1250.0, 20)
+    enough = [g for g in grid if np.count_nonzero((m >= g) & (m <= 5000.0)) >= 50]
+    assert chosen.candidates == len(enough) and chosen.m_min in enough
+    distances = [power_law_ks_distance(m, fit_power_law(m, m_min=g, m_max=5000.0)) for g in enough]
+    assert chosen.ks_distance == pytest.approx(min(distances)) and chosen.m_min == enough[int(np.argmin(distances))]
+    # explicit candidates: only those up to m_max / min_span count
+    few = select_power_law_range(m, m_max=5000.0, candidates=[2.5, 3.5, 10.0, 2000.0])
+    assert few.candidates == 3 and few.m_min in (2.5, 3.5, 10.0)
+
+
+def test_ks_range_flags_data_that_are_no_power_law():
+    # a log-normal: the distance falls all the way to the last candidate, and the test rejects it
+    m = np.random.default_rng(9).lognormal(math.log(30.0), 0.8, 40000)
+    chosen = select_power_law_range(m, m_max=400.0, m_lo=2.5)
+    assert chosen.on_edge and chosen.m_min == pytest.approx(2.5 * 10 ** (np.floor(20 * np.log10(40)) / 20))
+    # (over a short enough range any smooth density passes for a power law: the flag, not the
+    # p-value, is what tells this one)
 
 
 def test_ks_range_starts_above_a_hump_that_a_fixed_range_takes_in():
@@ -475,8 +520,39 @@ def test_ks_range_refuses_what_it_cannot_choose():
         select_power_law_range(m, m_max=8.0, m_lo=2.5)  # m_max / 4 < m_lo
     with pytest.raises(ValueError, match="leaves 5000 masses"):
         select_power_law_range(m, m_max=100.0, m_lo=2.5, min_points=5000)
-    for bad in ({"min_span": 1.0}, {"per_decade": 0}, {"min_points": 3}):
+    for bad in ({"min_span": 1.0}, {"min_span": "4"}, {"per_decade": 0}, {"min_points": 3}, {"candidates": [3.0, 2.5]},
+                {"candidates": []}, {"candidates": [50.0]}, {"m_lo": None}):
         with pytest.raises(ValueError):
-            select_power_law_range(m, m_max=100.0, m_lo=2.5, **bad)
+            select_power_law_range(m, **{"m_max": 100.0, "m_lo": 2.5, **bad})
     with pytest.raises(ValueError, match="required"):
         select_power_law_range(m, m_max=None, m_lo=2.5)
+    with pytest.raises(ValueError, match="of different values"):  # enough masses, all equal
+        select_power_law_range(np.full(100, 5.0), m_max=100.0, m_lo=2.5)
+
+
+def test_ks_power_law_of_a_statistics_file_entry():
+    from shrinkwarp.analysis.stats import KS_MIN_P, ks_candidates, ks_power_law, ks_power_law_accepted
+
+    grid = ks_candidates(2.5, 500.0)
+    np.testing.assert_allclose(grid[:8], np.arange(2.5, 10.0, 1.0))  # between the lumps of whole cells
+    assert grid[8] == 10.0 and grid[-1] <= 500.0 < grid[-1] * 10 ** (1 / 20)
+    np.testing.assert_allclose(ks_candidates(2.5, 8.0), [2.5, 3.5, 4.5, 5.5, 6.5, 7.5])
+    rng = np.random.default_rng(11)
+    groups = [np.concatenate([rng.lognormal(math.log(40.0), 0.5, 1000),
+                              power_law_sample(rng, 2.0, 400, m_min=100.0, m_max=5000.0)]) for _ in range(20)]
+    out = ks_power_law(groups, m_lo=2.5, m_max=5000.0, n_boot=40, seed=3)
+    chosen = select_power_law_range(np.concatenate(groups), m_max=5000.0, candidates=ks_candidates(2.5, 1250.0))
+    assert out["m_min"] == chosen.m_min >= 100.0 and out["power_law_tau"] == chosen.fit.tau and out["n"] == chosen.fit.n
+    assert out["distance"] == chosen.ks_distance and out["p_value"] == chosen.ks_p_value > KS_MIN_P
+    assert out["on_edge"] == 0 and out["candidates"] == chosen.candidates and "CSN" in out["rule"]
+    assert within(out["power_law_tau"], 2.0, out["bootstrap_power_law_tau_err"])
+    # each resample chose its lower end again, above the hump as the whole did
+    assert 60.0 <= out["bootstrap_m_min_p16"] <= out["m_min"] * 1.5 and out["bootstrap_m_min_p84"] >= out["bootstrap_m_min_p16"]
+    assert out["bootstrap_failed"] == 0 and out["bootstrap_power_law_tau_err"] > 0
+    assert ks_power_law_accepted({f"ks_{k}": v for k, v in out.items()})
+    # no range: said, in words
+    assert "leaves no range" in ks_power_law(groups, m_lo=2.5, m_max=8.0)["error"]
+    for entry, accepted in (({}, False), ({"ks_error": "x"}, False), ({"ks_power_law_tau": 2.0}, True),
+                            ({"ks_power_law_tau": 2.0, "ks_on_edge": 1, "ks_p_value": 0.9}, False),
+                            ({"ks_power_law_tau": 2.0, "ks_on_edge": 0, "ks_p_value": 0.05}, False)):
+        assert ks_power_law_accepted(entry) is accepted

@@ -285,13 +285,28 @@ def test_figure_functions_take_loaded_data(drawn, campaign):
     out, _ = drawn
     perc = read_stats(out / "stats" / "perc_radius12_stats.h5")
     fig = figures.fig10_mass_distributions(perc, Figure())
-    assert any(line.get_linestyle() == "--" for line in fig.axes[0].lines)  # a power-law fit drawn
-    # ... on the range the KS distance chose, where the statistics hold that fit
-    ks = [d for d in perc["distributions"] if "ks_power_law_tau" in d]
-    labels = [line.get_label() for line in fig.axes[0].lines if line.get_linestyle() == "--"]
-    assert ks and all(f"{d['ks_m_min']:.3g}, KS)" in " ".join(labels) for d in ks)
-    starts = sorted(line.get_xdata()[0] for line in fig.axes[0].lines if line.get_linestyle() == "--")
-    assert starts == pytest.approx(sorted(d["ks_m_min"] for d in ks))
+    # the power law on the range the KS distance chose, where the statistics hold one the data
+    # do not reject, scaled by the fraction of the fragments in that range
+    from shrinkwarp.analysis import distributions as dist
+    from shrinkwarp.analysis.stats import ks_power_law_accepted
+
+    entries = sorted(perc["distributions"], key=lambda e: float(e["damage"]))
+    dashed = {line.get_color(): line for line in fig.axes[0].lines if line.get_linestyle() == "--"}
+    assert any(ks_power_law_accepted(d) for d in entries)
+    for k, d in enumerate(entries):
+        line = dashed.get(f"C{k}")
+        if not ks_power_law_accepted(d):
+            assert line is None
+            continue
+        x, y = line.get_xdata(), line.get_ydata()
+        assert x[0] == pytest.approx(d["ks_m_min"]) and f"{d['ks_m_min']:.3g}, KS)" in line.get_label()
+        expected = d["ks_n"] / np.sum(d["counts"]) * dist.pdf_power_law(x[:1], d["ks_power_law_tau"], d["ks_m_min"],
+                                                                         d["fit_m_max"])
+        assert y[0] == pytest.approx(expected[0])
+    # a rejected range is not drawn
+    rejected = [{**d, "ks_p_value": 0.01} for d in entries]
+    fig = figures.fig10_mass_distributions({**perc, "distributions": rejected}, Figure())
+    assert not any(line.get_linestyle() == "--" for line in fig.axes[0].lines)
     pattern = figures.read_pattern(campaign / "tiny_adhesion0.08_radius8_s00002.h5", 1)
     assert pattern.index == 3 and pattern.intact_at(0.0).all()
     assert (~pattern.intact_at(0.2)).sum() == int(np.floor(0.2 * pattern.num_beams + 1e-9))
@@ -382,5 +397,9 @@ def test_comparison_table_takes_tau_from_the_ks_range_where_the_file_has_it():
         return [line for line in MAKE_FIGURES["comparison_table"](ctx).splitlines() if line.startswith("| tau")][0]
 
     assert "| 0.7 ± 0.01 at d = 0.150, R = 120 |" in table()
-    ks = table(ks_power_law_tau=2.05, ks_bootstrap_power_law_tau_err=0.03, ks_m_min=63.1)
-    assert "| 2.05 ± 0.03 on [63.1, 500] (KS), at d = 0.150, R = 120 |" in ks
+    ks = dict(ks_power_law_tau=2.05, ks_bootstrap_power_law_tau_err=0.03, ks_m_min=63.1, ks_on_edge=0, ks_p_value=0.5)
+    assert "| 2.05 ± 0.03 on [63.1, 500] (KS), at d = 0.150, R = 120 |" in table(**ks)
+    # a range the data reject, one the limits set, none: said, no tau
+    assert "| no power-law range at d = 0.150, R = 120 (KS p = 0.01 < 0.1) |" in table(**{**ks, "ks_p_value": 0.01})
+    assert "(its lower end on the last candidate) |" in table(**{**ks, "ks_on_edge": 1})
+    assert "(too few) |" in table(ks_error="too few")

@@ -49,6 +49,7 @@ __all__ = [
     "fit_power_law",
     "compare_fits",
     "PowerLawRange",
+    "power_law_candidates",
     "select_power_law_range",
     "power_law_ks_distance",
     "pdf_lognormal",
@@ -717,7 +718,9 @@ def fit_power_law(masses, *, m_min, m_max=None, discrete: bool = False) -> Power
 
 
 def _power_law_cdf(m: np.ndarray, tau: float, m_min: float, m_max: float | None) -> np.ndarray:
-    """CDF on [m_min, m_max] of the power law normalised there (``_power_law_logpdf``)."""
+    """CDF on [m_min, m_max] of the power law normalised there (``_power_law_logpdf``), written
+    so that no term overflows: (e^{a t} - 1) / (e^{a L} - 1) with a = 1 - tau, t = ln(m / m_min),
+    L = ln(m_max / m_min), for a L > 0 as e^{a (t - L)} (1 - e^{-a t}) / (1 - e^{-a L})."""
     t = np.log(m / m_min)
     a = 1.0 - tau
     if m_max is None:  # tau > 1
@@ -725,17 +728,22 @@ def _power_law_cdf(m: np.ndarray, tau: float, m_min: float, m_max: float | None)
     big_l = math.log(m_max / m_min)
     if abs(a * big_l) < 1e-10:
         return t / big_l
+    if a * big_l > 0.0:
+        return np.exp(a * (t - big_l)) * (-np.expm1(-a * t)) / -math.expm1(-a * big_l)
     return np.expm1(a * t) / math.expm1(a * big_l)
+
+
+def _ks_sorted(m: np.ndarray, fit: PowerLawFit) -> float:
+    model = _power_law_cdf(m, fit.tau, fit.m_min, fit.m_max)
+    i = np.arange(1, m.size + 1)
+    return float(max(np.max(i / m.size - model), np.max(model - (i - 1) / m.size)))
 
 
 def power_law_ks_distance(masses, fit: PowerLawFit) -> float:
     """Kolmogorov-Smirnov distance, max |S(m) - P(m)|, between the masses in ``fit``'s range
     [m_min, m_max] (their empirical CDF S) and the fitted power law's CDF P on that range (CSN
     eq. 3.9)."""
-    m = np.sort(_select(_as_masses(masses), fit.m_min, fit.m_max))
-    model = _power_law_cdf(m, fit.tau, fit.m_min, fit.m_max)
-    i = np.arange(1, m.size + 1)
-    return float(max(np.max(i / m.size - model), np.max(model - (i - 1) / m.size)))
+    return _ks_sorted(np.sort(_select(_as_masses(masses), fit.m_min, fit.m_max)), fit)
 
 
 @dataclass(frozen=True)
@@ -744,69 +752,110 @@ class PowerLawRange:
 
     Attributes:
         m_min: The chosen lower end.
-        ks_distance: Kolmogorov-Smirnov distance of the masses in [m_min, m_max] to the power
+        ks_distance: Kolmogorov-Smirnov distance D of the masses in [m_min, m_max] to the power
             law fitted to them (the smallest over the candidates).
+        ks_p_value: The Kolmogorov distribution's probability of a distance beyond D for n
+            masses drawn from a fully specified law (``scipy.stats.kstwobign`` at D sqrt(n)). With
+            tau fitted to these masses and m_min chosen among the candidates, a power law gives
+            smaller distances than that, so this p is an upper bound: where it is small (below
+            0.1, say) the data reject the power law on this range. CSN's p-value (their section
+            4.1, a bootstrap over synthetic data sets) is stricter, and not computed here.
+        on_edge: Whether m_min is the last candidate that the span (``min_span``) or the number
+            of masses (``min_points``) allowed: the distance was still falling there, so the range
+            is set by those limits, not by the data.
         fit: The power-law fit on [m_min, m_max].
         candidates: How many lower ends were tried (those leaving enough masses in range).
     """
 
     m_min: float
     ks_distance: float
+    ks_p_value: float
+    on_edge: bool
     fit: PowerLawFit
     candidates: int
 
 
-def select_power_law_range(masses, *, m_max, m_lo, min_span: float = 4.0, per_decade: int = 20,
-                           min_points: int = 50) -> PowerLawRange:
+def power_law_candidates(m_lo: float, top: float, per_decade: int = 20) -> np.ndarray:
+    """The default lower ends of ``select_power_law_range``: m_lo * 10^(k / per_decade) for
+    k = 0, 1, ... up to ``top`` (both ends included)."""
+    count = int(math.floor(per_decade * math.log10(top / m_lo) + 1e-9)) + 1
+    return m_lo * 10.0 ** (np.arange(count) / per_decade)
+
+
+def select_power_law_range(masses, *, m_max, m_lo=None, candidates=None, min_span: float = 4.0,
+                           per_decade: int = 20, min_points: int = 50) -> PowerLawRange:
     """Choose the lower end of a power law's range below ``m_max`` by the method of CSN section
-    3.3: of the candidates m_lo * 10^(k / per_decade) (k = 0, 1, ...) up to m_max / min_span that
-    leave at least ``min_points`` masses in [m_min, m_max], the one whose power-law fit on that
-    range lies closest to the masses there by the Kolmogorov-Smirnov distance.
+    3.3: of the candidate lower ends up to m_max / min_span that leave at least ``min_points``
+    masses in [m_min, m_max], the one whose power-law fit on that range lies closest to the
+    masses there by the Kolmogorov-Smirnov distance.
+
+    The candidates are ``candidates`` (any increasing positive values) or, by default,
+    ``power_law_candidates(m_lo, m_max / min_span, per_decade)``.
 
     A fixed lower end takes in whatever lies above it: fragments of a typical size make a hump
     that a power law fitted across it cannot describe (its exponent then depends on the range,
     not on the tail). The KS choice starts the range where the masses follow one power law up
-    to m_max. The upper end stays fixed (truncation, as in ``fit_power_law``), unlike CSN's
-    unbounded tail.
+    to m_max, if they do: check ``ks_p_value`` and ``on_edge`` (a choice is always made). The
+    upper end stays fixed (truncation, as in ``fit_power_law``), unlike CSN's unbounded tail.
 
     Raises:
-        ValueError: For invalid masses or bounds, or when no candidate leaves ``min_points``
-            masses in its range (or none can be fitted).
+        ValueError: For invalid masses, bounds or candidates, or when no candidate leaves
+            ``min_points`` masses in its range or none of those can be fitted (masses all equal).
     """
+    from scipy import stats as _stats
+
     arr = _as_masses(masses)
-    lo = _as_bound(m_lo, "m_lo")
     hi = _as_bound(m_max, "m_max")
-    if lo is None or hi is None:
-        raise ValueError("m_lo and m_max are required")
-    if not (min_span > 1.0 and math.isfinite(min_span)):
+    if hi is None:
+        raise ValueError("m_max is required")
+    span_ok = (isinstance(min_span, (int, float, np.integer, np.floating)) and not isinstance(min_span, bool)
+               and math.isfinite(min_span) and min_span > 1.0)
+    if not span_ok:
         raise ValueError(f"min_span must be a finite number > 1, got {min_span!r}")
-    if not (isinstance(per_decade, (int, np.integer)) and per_decade >= 1):
+    if not (isinstance(per_decade, (int, np.integer)) and not isinstance(per_decade, bool) and per_decade >= 1):
         raise ValueError(f"per_decade must be an integer >= 1, got {per_decade!r}")
-    if not (isinstance(min_points, (int, np.integer)) and min_points >= MIN_FIT_POINTS):
+    if not (isinstance(min_points, (int, np.integer)) and not isinstance(min_points, bool)
+            and min_points >= MIN_FIT_POINTS):
         raise ValueError(f"min_points must be an integer >= {MIN_FIT_POINTS}, got {min_points!r}")
-    top = hi / min_span
-    if not lo <= top:
-        raise ValueError(f"m_lo ({lo:g}) leaves no range of a factor {min_span:g} below m_max ({hi:g})")
-    count = int(math.floor(per_decade * math.log10(top / lo) + 1e-9)) + 1
-    best, tried = None, 0
-    inside = arr[arr <= hi]
-    for k in range(count):
-        start = lo * 10.0 ** (k / per_decade)
-        if int(np.count_nonzero(inside >= start)) < min_points:
+    top = hi / float(min_span)
+    if candidates is None:
+        lo = _as_bound(m_lo, "m_lo")
+        if lo is None:
+            raise ValueError("m_lo or candidates is required")
+        if not lo <= top:
+            raise ValueError(f"m_lo ({lo:g}) leaves no range of a factor {float(min_span):g} below m_max ({hi:g})")
+        starts = power_law_candidates(lo, top, per_decade)
+    else:
+        starts = np.asarray(candidates, dtype=float).ravel()
+        if starts.size == 0 or not (np.all(np.isfinite(starts)) and np.all(starts > 0)) or np.any(np.diff(starts) <= 0):
+            raise ValueError("candidates must be increasing positive finite numbers")
+        starts = starts[starts <= top * (1 + 1e-12)]
+        if starts.size == 0:
+            raise ValueError(f"no candidate leaves a range of a factor {float(min_span):g} below m_max ({hi:g})")
+    inside = np.sort(arr[arr <= hi])
+    best, best_k, tried, last = None, -1, 0, -1
+    for k, start in enumerate(starts):
+        first = int(np.searchsorted(inside, start, side="left"))
+        if inside.size - first < min_points:
             break  # fewer still above the next ones
+        last = k
         try:
-            fit = fit_power_law(inside, m_min=start, m_max=hi)
-        except ValueError:
+            fit = fit_power_law(inside[first:], m_min=float(start), m_max=hi)
+        except ValueError:  # all equal
             continue
         tried += 1
-        distance = power_law_ks_distance(inside, fit)
-        if best is None or distance < best.ks_distance:
-            best = PowerLawRange(m_min=float(start), ks_distance=distance, fit=fit, candidates=0)
+        distance = _ks_sorted(inside[first:], fit)
+        if best is None or distance < best[0]:
+            best, best_k = (distance, float(start), fit), k
     if best is None:
         raise ValueError(
-            f"no lower end in [{lo:g}, {top:g}] leaves {min_points} masses below m_max ({hi:g}) to fit"
+            f"no candidate lower end in [{starts[0]:g}, {starts[-1]:g}] leaves {min_points} masses "
+            f"of different values below m_max ({hi:g}) to fit"
         )
-    return PowerLawRange(m_min=best.m_min, ks_distance=best.ks_distance, fit=best.fit, candidates=tried)
+    distance, start, fit = best
+    return PowerLawRange(m_min=start, ks_distance=distance,
+                         ks_p_value=float(_stats.kstwobign.sf(distance * math.sqrt(fit.n))),
+                         on_edge=best_k == last, fit=fit, candidates=tried)
 
 
 # --------------------------------------------------------------------------- comparison

@@ -32,7 +32,9 @@ Statistics file layout (format ``shrinkwarp.stats``, version 1)::
                     realisations), bootstrap_n_boot, bootstrap_failed; the power law on the
                     range whose lower end the KS distance chose (``ks_power_law``; files written
                     since 2026-12-25): ks_m_min, ks_power_law_tau, ks_power_law_tau_err, ks_n,
-                    ks_distance, ks_candidates, ks_bootstrap_power_law_tau_err, or ks_error;
+                    ks_distance, ks_p_value, ks_on_edge, ks_candidates, ks_rule,
+                    ks_bootstrap_power_law_tau_err, ks_bootstrap_m_min_p16 / _p84 (each
+                    resample chooses its lower end again), ks_bootstrap_failed; or ks_error;
                     datasets edges, centres, density, density_err, counts
 """
 
@@ -52,8 +54,9 @@ from .ensemble import CURVES, critical_damage, ensemble_curves
 from .fragments import fragment_labels, fragment_masses
 from .load import RunData, load_runs
 
-__all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "resolve_source", "pooled_masses", "ks_power_law",
-           "mass_distribution", "strain_at_damage", "realisation_records", "write_body"]
+__all__ = ["STATS_FORMAT", "analyze_run", "write_stats", "read_stats", "resolve_source", "pooled_masses",
+           "ks_power_law", "ks_candidates", "KS_RULE", "KS_MIN_P", "ks_power_law_accepted", "mass_distribution",
+           "strain_at_damage", "realisation_records", "write_body"]
 
 STATS_FORMAT = "shrinkwarp.stats"
 STATS_VERSION = 1
@@ -179,35 +182,80 @@ def analyze_run(path, *, step: float = 0.002, n_boot: int = 200, pm_damages=None
     )
 
 
+KS_RULE = ("lower end by the KS distance (CSN 2009 sec. 3.3) among 2.5, 3.5, ..., 9.5 cell masses (between "
+           "the lumps of whole cells) and 10^(k/20) from 10, up to <M_max^2nd> / 4, leaving >= 50 fragments; "
+           "upper end <M_max^2nd>")
+
+
+def ks_candidates(m_lo: float, top: float) -> np.ndarray:
+    """The lower ends ``ks_power_law`` tries: half-way between the lumps of whole cells below 10
+    cell masses (m_lo, m_lo + 1, ...; a fragment's mass is a sum of cell areas of about 1 each),
+    then 20 per decade from 10, up to ``top``."""
+    from . import distributions as dist
+
+    low = np.arange(m_lo, min(10.0, top + 1e-9), 1.0)
+    high = dist.power_law_candidates(10.0, top) if top >= 10.0 else np.array([])
+    return np.concatenate([low, high])
+
+
+KS_MIN_P = 0.1
+"""Below this p-value of the KS test (an upper bound, ``select_power_law_range``) the data reject
+the power law on the range the KS distance chose."""
+
+
+def ks_power_law_accepted(entry: dict) -> bool:
+    """Whether a p(m) entry of a statistics file has a KS-range power law worth drawing: fitted,
+    its range not set by the limits of the choice (``ks_on_edge``) and not rejected by the KS
+    test (``ks_p_value`` >= KS_MIN_P; entries written before these were stored count as fitted)."""
+    if "ks_power_law_tau" not in entry:
+        return False
+    return not int(entry.get("ks_on_edge", 0)) and float(entry.get("ks_p_value", 1.0)) >= KS_MIN_P
+
+
 def ks_power_law(masses, *, m_lo: float, m_max: float, n_boot: int = 200, seed: int = 0) -> dict:
     """The power law on [m_min, m_max] whose lower end ``distributions.select_power_law_range``
-    chooses (at least ``m_lo``): ``m_min``, ``power_law_tau``, ``power_law_tau_err`` (the
-    likelihood's), ``n``, ``distance`` (KS), ``candidates``, and ``bootstrap_power_law_tau_err``:
-    half the 16-84 % range of tau refitted on [m_min, m_max] to the fragments of resampled
-    realisations (``masses`` a list of one array per realisation; the lower end is not chosen
-    again in each resample); or ``error``, in words, where no range could be chosen."""
+    chooses among ``ks_candidates(m_lo, m_max / 4)``: ``m_min``, ``power_law_tau``,
+    ``power_law_tau_err`` (the likelihood's, m_min fixed), ``n``, ``distance`` (KS), ``p_value``
+    (the Kolmogorov distribution's, an upper bound: small means the data reject the power law on
+    this range), ``on_edge`` (1 where m_min is the last candidate the limits allowed: the range is
+    then theirs, not the data's), ``candidates``, ``rule`` (in words), and over ``n_boot``
+    resamples of the realisations (``masses`` a list of one array per realisation), each choosing
+    its lower end again: ``bootstrap_power_law_tau_err`` (half the 16-84 % range of tau),
+    ``bootstrap_m_min_p16`` / ``_p84`` and ``bootstrap_failed``; or ``error``, in words, where no
+    range could be chosen."""
     from . import distributions as dist
 
     groups = masses if isinstance(masses, list) else [masses]
     pooled = np.concatenate(groups)
+    top = m_max / 4.0
     try:
-        chosen = dist.select_power_law_range(pooled, m_max=m_max, m_lo=m_lo)
+        if not m_lo <= top:
+            raise ValueError(f"<M_max^2nd> / 4 = {top:.3g} cell masses leaves no range above {m_lo:g}")
+        candidates = ks_candidates(m_lo, top)
+        chosen = dist.select_power_law_range(pooled, m_max=m_max, candidates=candidates)
     except ValueError as exc:
-        return {"error": str(exc)}
+        return {"error": str(exc), "rule": KS_RULE}
     fit = chosen.fit
     out = {"m_min": chosen.m_min, "power_law_tau": fit.tau, "power_law_tau_err": fit.tau_err, "n": fit.n,
-           "distance": chosen.ks_distance, "candidates": chosen.candidates}
+           "distance": chosen.ks_distance, "p_value": chosen.ks_p_value, "on_edge": int(chosen.on_edge),
+           "candidates": chosen.candidates, "rule": KS_RULE}
     if n_boot >= 2 and len(groups) >= 2:
         rng = np.random.default_rng(seed)
-        taus = []
+        taus, starts, failed = [], [], 0
         for _ in range(n_boot):
             m = np.concatenate([groups[k] for k in rng.integers(0, len(groups), len(groups))])
             try:
-                taus.append(dist.fit_power_law(m, m_min=chosen.m_min, m_max=m_max).tau)
+                again = dist.select_power_law_range(m, m_max=m_max, candidates=candidates)
             except ValueError:  # too few fragments in range in this resample
+                failed += 1
                 continue
-        out["bootstrap_power_law_tau_err"] = (float(np.subtract(*np.percentile(taus, [84, 16])) / 2)
-                                              if len(taus) >= 2 else float("nan"))
+            taus.append(again.fit.tau)
+            starts.append(again.m_min)
+        ok = len(taus) >= 2
+        out["bootstrap_power_law_tau_err"] = float(np.subtract(*np.percentile(taus, [84, 16])) / 2) if ok else float("nan")
+        out["bootstrap_m_min_p16"], out["bootstrap_m_min_p84"] = (
+            (float(np.percentile(starts, 16)), float(np.percentile(starts, 84))) if ok else (float("nan"), float("nan")))
+        out["bootstrap_failed"] = failed
     return out
 
 
