@@ -963,7 +963,6 @@ def fig9_critical_shift(result, fig):
 # ----------------------------------------------------------------------------------- Fig. 10
 
 
-
 def fig10_mass_distributions(stats: dict, fig):
     """Fig. 10: p(m) at the damages the statistics hold, with the log-normal and power-law fits.
 

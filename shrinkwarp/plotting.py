@@ -119,6 +119,9 @@ def plot_analysis(analysis, prefix) -> list:
     plt.close(fig)
 
     if analysis.distributions:
+        from .analysis.distributions import pdf_power_law
+        from .analysis.stats import ks_power_law_accepted
+
         fig, ax = plt.subplots(figsize=(6, 4.5))
         for k, entry in enumerate(analysis.distributions):
             h = entry["histogram"]
@@ -133,12 +136,8 @@ def plot_analysis(analysis, prefix) -> list:
                 m = np.geomspace(lo, hi, 100)
                 # fits are normalised on their range: scale to the fraction of all masses inside it
                 frac = comp.n / h.n_total
-                from .analysis.stats import ks_power_law_accepted
-
-                ks = {f"ks_{k}": v for k, v in entry.get("ks", {}).items()}
+                ks = {f"ks_{key}": value for key, value in entry.get("ks", {}).items()}
                 if ks_power_law_accepted(ks):  # the power law on the range the KS distance chose
-                    from .analysis.distributions import pdf_power_law
-
                     lo_ks, tau = ks["ks_m_min"], ks["ks_power_law_tau"]
                     pl_m = np.geomspace(lo_ks, hi, 100)
                     ax.plot(pl_m, ks["ks_n"] / h.n_total * pdf_power_law(pl_m, tau, lo_ks, hi),

@@ -77,6 +77,19 @@ def pooled_masses(run: RunData, damage: float, *, per_realisation: bool = False)
     return out if per_realisation else np.concatenate(out)
 
 
+def _resamples(groups: list, n_boot: int, seed: int):
+    """``n_boot`` bootstrap resamples of the realisations: each the fragments of len(groups)
+    realisations drawn with replacement, pooled (the same sequence for the same seed)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n_boot):
+        yield np.concatenate([groups[k] for k in rng.integers(0, len(groups), len(groups))])
+
+
+def _half_range(values) -> float:
+    """Half the 16-84 percentile range (the standard deviation for a normal distribution)."""
+    return float(np.subtract(*np.percentile(values, [84, 16])) / 2)
+
+
 def mass_distribution(masses, *, m_min: float, m_max: float | None, bins_per_decade: int = 5,
                       fit: bool = True, n_boot: int = 0, seed: int = 0) -> dict:
     """Log-binned p(m) and the two fits of MODEL.md section 6 on the range [m_min, m_max].
@@ -103,11 +116,9 @@ def mass_distribution(masses, *, m_min: float, m_max: float | None, bins_per_dec
         result["fit_error"] = str(exc)
         return result
     if groups is not None and n_boot >= 2 and len(groups) >= 2:
-        rng = np.random.default_rng(seed)
         values = {"power_law_tau": [], "lognormal_mu": [], "lognormal_sigma": []}
         failed = 0
-        for _ in range(n_boot):
-            m = np.concatenate([groups[k] for k in rng.integers(0, len(groups), len(groups))])
+        for m in _resamples(groups, n_boot, seed):
             try:
                 power, normal = dist.fit_power_law(m, m_min=m_min, m_max=m_max), dist.fit_lognormal(m, m_min=m_min, m_max=m_max)
             except ValueError:  # too few fragments in range in this resample
@@ -118,7 +129,7 @@ def mass_distribution(masses, *, m_min: float, m_max: float | None, bins_per_dec
             values["lognormal_sigma"].append(normal.sigma)
         ok = n_boot - failed
         result["bootstrap"] = {"n_boot": n_boot, "failed": failed,
-                               **{f"{k}_err": float(np.subtract(*np.percentile(v, [84, 16])) / 2) if ok >= 2
+                               **{f"{k}_err": _half_range(v) if ok >= 2
                                   else float("nan") for k, v in values.items()}}
     return result
 
@@ -240,10 +251,8 @@ def ks_power_law(masses, *, m_lo: float, m_max: float, n_boot: int = 200, seed: 
            "distance": chosen.ks_distance, "p_value": chosen.ks_p_value, "on_edge": int(chosen.on_edge),
            "candidates": chosen.candidates, "rule": KS_RULE}
     if n_boot >= 2 and len(groups) >= 2:
-        rng = np.random.default_rng(seed)
         taus, starts, failed = [], [], 0
-        for _ in range(n_boot):
-            m = np.concatenate([groups[k] for k in rng.integers(0, len(groups), len(groups))])
+        for m in _resamples(groups, n_boot, seed):
             try:
                 again = dist.select_power_law_range(m, m_max=m_max, candidates=candidates)
             except ValueError:  # too few fragments in range in this resample
@@ -252,7 +261,7 @@ def ks_power_law(masses, *, m_lo: float, m_max: float, n_boot: int = 200, seed: 
             taus.append(again.fit.tau)
             starts.append(again.m_min)
         ok = len(taus) >= 2
-        out["bootstrap_power_law_tau_err"] = float(np.subtract(*np.percentile(taus, [84, 16])) / 2) if ok else float("nan")
+        out["bootstrap_power_law_tau_err"] = _half_range(taus) if ok else float("nan")
         out["bootstrap_m_min_p16"], out["bootstrap_m_min_p84"] = (
             (float(np.percentile(starts, 16)), float(np.percentile(starts, 84))) if ok else (float("nan"), float("nan")))
         out["bootstrap_failed"] = failed
