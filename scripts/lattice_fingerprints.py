@@ -47,10 +47,13 @@ def fingerprints(radii, samples, *, seed: int = 0, delta: float = 1.0) -> dict:
 
 
 def compare(a: dict, b: dict) -> list[str]:
-    """Lines saying, per array, how many of the common lattices agree; empty lists mean none differ."""
+    """Lines saying, per array, how many of the common lattices agree; the last is "all the same"
+    only when there are common lattices and none of them differs."""
     common = sorted(set(a["lattices"]) & set(b["lattices"]))
     lines = [f"{a['python']} / NumPy {a['numpy']} / SciPy {a['scipy']} against "
              f"{b['python']} / NumPy {b['numpy']} / SciPy {b['scipy']}: {len(common)} lattices in both"]
+    if not common:  # nothing compared is not agreement (e.g. fingerprints of other radii)
+        return lines + ["no lattice in common: nothing compared"]
     differ = 0
     for name in ("beam_cells", "cell_area", "vertex_position"):
         bad = [k for k in common if a["lattices"][k][name] != b["lattices"][k][name]]

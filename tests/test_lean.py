@@ -200,3 +200,8 @@ def test_lattice_fingerprints_tell_machines_apart(tmp_path, capsys):
     b.write_text(json.dumps(other))
     assert script["main"](["--compare", str(a), str(b)]) == 1
     assert "cell_area: 1 the same, differ: R4_k1" in capsys.readouterr().out
+    c = tmp_path / "c.json"  # other radii only: nothing in common is not agreement
+    assert script["main"](["-o", str(c), "--radii", "5", "--samples", "1"]) == 0
+    capsys.readouterr()
+    assert script["main"](["--compare", str(a), str(c)]) == 1
+    assert "no lattice in common" in capsys.readouterr().out
