@@ -697,7 +697,8 @@ def fig4_adhesion_patterns(patterns, damages, fig):
 
 
 def fig5_average_mass(stats_list, fig, *, radius: float | None = None, percolation=None):
-    """Fig. 5: (a) <M_av>/M0 versus d at one R for every adhesion; (b) d_c versus adhesion per R.
+    """Fig. 5: (a) <M_av>/M0 versus d at one R for every adhesion; (b) d_c versus adhesion per R
+    (each radius's line broken at the adhesions that other radii have and it lacks).
 
     ``stats_list``: statistics dicts of simulations (any R and adhesion); (a) uses those at
     ``radius`` (default the largest). ``percolation``: optional statistics dicts of percolation
@@ -724,12 +725,14 @@ def fig5_average_mass(stats_list, fig, *, radius: float | None = None, percolati
     ax_a.set_title(f"R = {radius:g}", fontsize=9)
     ax_a.legend(title=_ADHESION, fontsize=7, title_fontsize=7)
     _panel_label(ax_a, 0, inside=False)
+    # every adhesion of any radius: a radius without one of them gets a gap in its line there, so
+    # that no line runs across an adhesion it has not measured
+    adhesions = sorted({_attr(s, "adhesion") for s in stats_list})
     for k, r in enumerate(radii):
-        rows = sorted((s for s in stats_list if _attr(s, "radius") == r), key=lambda s: _attr(s, "adhesion"))
-        a = [_attr(s, "adhesion") for s in rows]
-        dc = [float(s["critical"]["d_c"]) for s in rows]
-        err = [float(s["critical"].get("d_c_err", 0.0)) for s in rows]
-        ax_b.errorbar(a, dc, err, fmt="o-", ms=4, color=f"C{k}", label=f"R = {r:g}", capsize=2)
+        at = {_attr(s, "adhesion"): s["critical"] for s in stats_list if _attr(s, "radius") == r}
+        dc = [float(at[a]["d_c"]) if a in at else np.nan for a in adhesions]
+        err = [float(at[a].get("d_c_err", 0.0)) if a in at else np.nan for a in adhesions]
+        ax_b.errorbar(adhesions, dc, err, fmt="o-", ms=4, color=f"C{k}", label=f"R = {r:g}", capsize=2)
     if percolation:
         big = max(percolation, key=lambda s: _attr(s, "radius"))
         d_perc = float(big["critical"]["d_c"])

@@ -252,6 +252,29 @@ def test_critical_shift_drawn_for_an_approach_from_below():
         figures.fig9_critical_shift(result, Figure())
 
 
+def test_fig5_breaks_a_radius_line_at_an_adhesion_it_lacks():
+    """Fig. 5 (b): R = 90 measured at 0.08 and 5 but not at 1, where R = 30 was: its line has a gap
+    at 1 instead of running from 0.08 to 5 as if it had passed there."""
+    from matplotlib.figure import Figure
+
+    def point(radius, adhesion, d_c):
+        damage = np.linspace(0.0, 0.5, 11)
+        return {"attrs": {"radius": radius, "adhesion": adhesion},
+                "curves": {"damage": damage, "m_av_m0": np.full(11, 0.01), "m_av_m0_err": np.full(11, 0.001)},
+                "critical": {"d_c": d_c, "d_c_err": 0.005}}
+
+    data = [point(30, 0.08, 0.19), point(30, 1.0, 0.29), point(30, 5.0, 0.44), point(90, 0.08, 0.22), point(90, 5.0, 0.45)]
+    ax_b = figures.fig5_average_mass(data, Figure()).axes[1]
+    lines = {c.get_label(): c.lines[0] for c in ax_b.containers}
+    def data_of(line):
+        return np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float)
+
+    np.testing.assert_allclose(data_of(lines["R = 30"])[1], [0.19, 0.29, 0.44])
+    x, y = data_of(lines["R = 90"])
+    np.testing.assert_allclose(x, [0.08, 1.0, 5.0])
+    np.testing.assert_allclose(y, [0.22, np.nan, 0.45])  # the gap at 1
+
+
 def test_log_band_reaches_below_the_axis_where_the_error_exceeds_the_mean():
     from matplotlib.figure import Figure
 
