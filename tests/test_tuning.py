@@ -46,7 +46,8 @@ def test_bad_caps_are_refused(cap):
         step_kernels(wp.float32, contact_forces_max_registers=cap)
 
 
-@pytest.mark.parametrize("caps", [{"step_cells_max_registers": 40}, {"contact_forces_max_registers": 48}])
+@pytest.mark.parametrize("caps", [{"step_cells_max_registers": 40}, {"step_cells_max_registers": 64},
+                                  {"contact_forces_max_registers": 48}, {"contact_forces_max_registers": 64}])
 def test_register_cap_gives_the_same_run(cuda_device, caps):
     # CUDA only: the cap is a CUDA option (the CPU build ignores it, and compiling the variant's
     # module for the CPU would cost the suite 17 s for nothing)
