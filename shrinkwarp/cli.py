@@ -10,8 +10,6 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from .params import Params, ParameterError, load_config
 
 __all__ = ["main", "DEMO"]
