@@ -111,6 +111,9 @@ def test_validation_catalogue_damage_ranges_and_shared_references():
     assert "d_max" not in by_name["a0p08_rate1e-05"].overrides
     # every reference named exists
     assert all(c.reference in by_name for c in by_name.values() if c.reference)
+    # the slowest rate is compared with its neighbour, not with the reference 1e-5
+    slowest = by_name["a0p08_rate2p5e-06"]
+    assert slowest.overrides["rate"] == 2.5e-6 and slowest.reference == "a0p08_rate5e-06"
     # one --d-max for all
     fixed = runpy.run_path(str(SCRIPTS / "validate.py"))["studies"]((1e-3, 5.0), 0.5)
     assert {c.overrides["d_max"] for cases in fixed.values() for c in cases} == {0.5}
