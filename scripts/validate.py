@@ -96,8 +96,9 @@ def studies(adhesions=(1e-3, 0.08, 5.0), d_max=None, damping=None, outlines=None
         out["rate"].append(ref(a))
         for s in (5e-6, 2e-5, 4e-5, 8e-5):
             out["rate"].append(Case(f"a{_adh(a)}_rate{s:.0e}", base(a, rate=s), ref(a).name))
-        # a quarter of the reference, against its neighbour 5e-6: does the halving converge there?
-        out["rate"].append(Case(f"a{_adh(a)}_rate2p5e-06", base(a, rate=2.5e-6), f"a{_adh(a)}_rate5e-06"))
+    # a quarter of the reference, against its neighbour 5e-6: does the halving converge there? (last:
+    # the costliest cases, so that a --budget spends itself on the others first)
+    out["rate"] += [Case(f"a{_adh(a)}_rate2p5e-06", base(a, rate=2.5e-6), f"a{_adh(a)}_rate5e-06") for a in adhesions]
     # d_c against adhesion (item 5), and at 0.08 and R = 120 the calibration point (item 4)
     out["adhesion"] = [ref(a) for a in adhesions]
     middle = ref(0.08)

@@ -726,10 +726,15 @@ def fig5_average_mass(stats_list, fig, *, radius: float | None = None, percolati
     ax_a.legend(title=_ADHESION, fontsize=7, title_fontsize=7)
     _panel_label(ax_a, 0, inside=False)
     # every adhesion of any radius: a radius without one of them gets a gap in its line there, so
-    # that no line runs across an adhesion it has not measured
-    adhesions = sorted({_attr(s, "adhesion") for s in stats_list})
+    # that no line runs across an adhesion it has not measured (adhesions equal to 12 digits are one)
+    def adhesion_key(s):
+        return float(f"{_attr(s, 'adhesion'):.12g}")
+
+    if not all(np.isfinite(adhesion_key(s)) for s in stats_list):
+        raise ValueError("fig5: every statistics dict needs its adhesion (attrs['adhesion'])")
+    adhesions = sorted({adhesion_key(s) for s in stats_list})
     for k, r in enumerate(radii):
-        at = {_attr(s, "adhesion"): s["critical"] for s in stats_list if _attr(s, "radius") == r}
+        at = {adhesion_key(s): s["critical"] for s in stats_list if _attr(s, "radius") == r}
         dc = [float(at[a]["d_c"]) if a in at else np.nan for a in adhesions]
         err = [float(at[a].get("d_c_err", 0.0)) if a in at else np.nan for a in adhesions]
         ax_b.errorbar(adhesions, dc, err, fmt="o-", ms=4, color=f"C{k}", label=f"R = {r:g}", capsize=2)

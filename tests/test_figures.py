@@ -263,16 +263,28 @@ def test_fig5_breaks_a_radius_line_at_an_adhesion_it_lacks():
                 "curves": {"damage": damage, "m_av_m0": np.full(11, 0.01), "m_av_m0_err": np.full(11, 0.001)},
                 "critical": {"d_c": d_c, "d_c_err": 0.005}}
 
-    data = [point(30, 0.08, 0.19), point(30, 1.0, 0.29), point(30, 5.0, 0.44), point(90, 0.08, 0.22), point(90, 5.0, 0.45)]
-    ax_b = figures.fig5_average_mass(data, Figure()).axes[1]
-    lines = {c.get_label(): c.lines[0] for c in ax_b.containers}
+    data = [point(30, 0.08, 0.19), point(30, 1.0, 0.29), point(30, 5.0, 0.44),
+            point(90, 0.08, 0.22), point(90, 5.0, 0.45)]
+
+    def lines_of(data):
+        ax_b = figures.fig5_average_mass(data, Figure()).axes[1]
+        return {c.get_label(): c.lines[0] for c in ax_b.containers}
+
     def data_of(line):
         return np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float)
 
+    lines = lines_of(data)
     np.testing.assert_allclose(data_of(lines["R = 30"])[1], [0.19, 0.29, 0.44])
     x, y = data_of(lines["R = 90"])
     np.testing.assert_allclose(x, [0.08, 1.0, 5.0])
     np.testing.assert_allclose(y, [0.22, np.nan, 0.45])  # the gap at 1
+    # an adhesion that differs in the last bits is the same adhesion (no second gap)
+    data[3]["attrs"]["adhesion"] = 0.1 * 0.8
+    x, y = data_of(lines_of(data)["R = 90"])
+    np.testing.assert_allclose(y, [0.22, np.nan, 0.45])
+    del data[0]["attrs"]["adhesion"]
+    with pytest.raises(ValueError, match="adhesion"):
+        figures.fig5_average_mass(data, Figure())
 
 
 def test_log_band_reaches_below_the_axis_where_the_error_exceeds_the_mean():

@@ -51,15 +51,20 @@ def test_bad_caps_are_refused(cap):
 def test_register_cap_gives_the_same_run(cuda_device, caps):
     # CUDA only: the cap is a CUDA option (the CPU build ignores it, and compiling the variant's
     # module for the CPU would cost the suite 17 s for nothing)
-    kwargs = dict(radius=5.0, samples=2, device=cuda_device, rate=1e-3, d_max=0.3)
+    # without the screen contact_forces evaluates every candidate (with it, the screened list of
+    # these small layers is empty at most steps), so the capped contact kernel has work
+    kwargs = dict(radius=5.0, samples=2, device=cuda_device, rate=1e-3, d_max=0.3, screen_contacts=False)
     plain, capped = make_solver(**kwargs), make_solver(**caps, **kwargs)
+    no_contact = make_solver(**{**kwargs, "contact_modulus": 0.0})
     kernel = "step_cells" if "step_cells_max_registers" in caps else "contact_forces"
     assert getattr(capped.kernels, kernel).options["cuda_max_registers"] == next(iter(caps.values()))
     candidates = 0
     for _ in range(6):  # breaking starts near step 1000 and ends by 1500 (both realisations stopped)
-        plain.simulate(250)
-        capped.simulate(250)
+        for solver in (plain, capped, no_contact):
+            solver.simulate(250)
         candidates = max(candidates, int(plain.contact_count.numpy().sum()))
     assert plain.counters()["broken"].sum() > 50 and candidates > 0  # the contact kernel had work (5 on an H200)
+    # and its forces mattered: the run without contact ends elsewhere
+    assert any(not np.array_equal(a, b) for a, b in zip(_state(plain), _state(no_contact)))
     for a, b in zip(_state(plain), _state(capped)):
         np.testing.assert_array_equal(a, b)
