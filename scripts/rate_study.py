@@ -16,14 +16,18 @@ Per rate: the pooled d_c with its bootstrap error, each realisation's peak of <M
 grid, their mean and standard error. Per pair of neighbouring rates (and the slowest and fastest
 rates with as many realisations as the most, and any ``--pair SLOW:FAST``): the paired differences
 of the peaks on their common lattices and ``compare_stats`` (reference: the faster rate); a pair
-that cannot be compared gets its reason. Each realisation's steps, final shrinkage, shrinkage at
-its peak and wall time are read from its run file where that is here (``resolve_source``); where
-it is not, the row of the summary being replaced (``--out``, same statistics file name, same
-lattice seed and peak) is kept, then the statistics file's own record of its runs (written by
-``analyze`` since 2026-12-21: no wall time, ``file`` null, ``"from": "statistics file"``), and
-lattice seeds with none of these are listed under ``realisations_missing``. (Rows kept from a
-summary made before 2026-12-21 may give the shrinkage at the peak one break off: it was then the
-break ``round(d N_B)``, now ``floor(d N_B)`` as the curves count it.)
+that cannot be compared gets its reason. ``--limit N``: a straight line through the mean peaks of
+the N lowest values against the value, over the lattices those files share (least squares; the
+errors of its intercept, the s -> 0 limit, and of its slope from bootstrap resamples of the
+lattices, drawn alike at every value), for peaks that shift in proportion to the rate. Each
+realisation's steps, final shrinkage, shrinkage at its peak and wall time are read from its run
+file where that is here (``resolve_source``); where it is not, the row of the summary being
+replaced (``--out``, same statistics file name, same lattice seed and peak) is kept, then the
+statistics file's own record of its runs (written by ``analyze`` since 2026-12-21: no wall time,
+``file`` null, ``"from": "statistics file"``), and lattice seeds with none of these are listed
+under ``realisations_missing``. (Rows kept from a summary made before 2026-12-21 may give the
+shrinkage at the peak one break off: it was then the break ``round(d N_B)``, now ``floor(d N_B)``
+as the curves count it.)
 """
 
 from __future__ import annotations
@@ -181,6 +185,29 @@ def pair(slow: Path, fast: Path, param: str = "rate") -> dict:
             f"compare_stats(reference={hi}, other={lo})": keep}
 
 
+def linear_limit(paths: list[Path], param: str = "rate", resamples: int = 4000, seed: int = 0) -> dict:
+    """The mean peaks of ``paths`` (one file per value of ``param``) against the value: a line."""
+    stats = [read_stats(p) for p in paths]
+    x = np.array([float(_params(s)[param]) for s in stats])
+    seeds = [realisation_seeds(s) for s in stats]
+    if any(s is None for s in seeds):
+        raise SystemExit("rate_study: --limit: a file records no lattice seeds, the peaks cannot be paired")
+    common = [int(v) for v in seeds[0] if all(int(v) in set(map(int, t)) for t in seeds[1:])]
+    if len(common) < 2:
+        raise SystemExit("rate_study: --limit: fewer than two lattices in common")
+    table = np.array([[peaks(s)[list(map(int, t)).index(v)] for v in common] for s, t in zip(stats, seeds)])
+    fit = np.polyfit(x, table.mean(axis=1), 1)
+    rng = np.random.default_rng(seed)
+    boot = np.array([np.polyfit(x, table[:, rng.integers(0, len(common), len(common))].mean(axis=1), 1)
+                     for _ in range(resamples)])
+    resid = table.mean(axis=1) - np.polyval(fit, x)
+    return {param + "s" if param != "rate" else "rates": [float(v) for v in x], "lattices": len(common),
+            "mean_peaks": [_r(v) for v in table.mean(axis=1)], "intercept": _r(fit[1]),
+            "intercept_err": _r(boot[:, 1].std(ddof=1)), "slope": _r(fit[0], 1),
+            "slope_err": _r(boot[:, 0].std(ddof=1), 1),
+            "largest_residual": _r(float(np.abs(resid).max())), "resamples": resamples}
+
+
 def plot(summary: dict, rest: dict | None, path: Path, title: str, param: str = "rate"):
     import matplotlib
 
@@ -284,6 +311,8 @@ def main(argv=None):
     ap.add_argument("--what", default=None, help="the summary's description (default: from the parameters)")
     ap.add_argument("--pair", action="append", default=[], metavar="SLOW:FAST",
                     help="compare these two rates (values) as well (repeatable), e.g. 1e-5:4e-5")
+    ap.add_argument("--limit", type=int, default=None, metavar="N",
+                    help="a line through the mean peaks of the N lowest values (its intercept: the limit at 0)")
     args = ap.parse_args(argv)
     names = [p.name for p in args.stats]
     if len(set(names)) < len(names):
@@ -329,6 +358,10 @@ def main(argv=None):
                          "(in each statistics file's row order, lattice_seeds) and the pooled d_c with its bootstrap "
                          "error")
     summary = {"what": what, listed: rates, "pairs": [pair(entries[i][1], entries[j][1], param) for i, j in pairs]}
+    if args.limit is not None:
+        if not 2 <= args.limit <= len(entries):
+            raise SystemExit(f"rate_study: --limit {args.limit}: give 2 to {len(entries)} (the files' values)")
+        summary["linear_limit"] = linear_limit([p for _, p in entries[:args.limit]], param)
     args.out.write_text(json.dumps(summary, indent=1) + "\n")
     print(f"wrote {args.out}")
     for entry in summary["pairs"]:

@@ -499,6 +499,7 @@ def test_rate_study_script(tmp_path, capsys, monkeypatch):
     its rows kept from the summary being replaced, and without that summary taken from the
     statistics file's own record (named missing where the file has none); one file per rate."""
     import h5py
+    import numpy as np
     import pytest
 
     from shrinkwarp import cli
@@ -580,11 +581,68 @@ def test_rate_study_script(tmp_path, capsys, monkeypatch):
     assert third["K"] == 3 and pairs[2]["rows"] == 2  # realisations 0 and 1, in the faster file's order
     assert pairs[2]["peak_difference_slow_minus_fast"] == [
         round(slow["peaks_per_realisation"][k] - third["peaks_per_realisation"][k], 3) for k in range(2)]
+    # --limit: a line through the mean peaks of the lowest rates, over the lattices they share
+    _run(SCRIPTS / "rate_study.py", [*three, "--out", str(out), "--limit", "3"], capsys, monkeypatch)
+    summary = json.loads(out.read_text())
+    line, rates = summary["linear_limit"], summary["rates"]
+    assert line["rates"] == [2e-4, 4e-4, 8e-4] and line["lattices"] == 2
+    by_seed = [dict(zip(e["lattice_seeds"], e["peaks_per_realisation"])) for e in rates]
+    means = [np.mean([m[seed] for seed in rates[0]["lattice_seeds"]]) for m in by_seed]
+    slope, intercept = np.polyfit(line["rates"], means, 1)
+    assert line["mean_peaks"] == pytest.approx(means, abs=1e-4)  # (the summary's peaks are rounded)
+    assert line["intercept"] == pytest.approx(intercept, abs=1e-4) and line["slope"] == pytest.approx(slope, rel=1e-3)
+    assert line["intercept_err"] >= 0 and line["resamples"] == 4000
+    for bad in ("1", "4"):
+        monkeypatch.setattr(sys, "argv", ["rate_study.py", *three, "--out", str(out), "--limit", bad])
+        with pytest.raises(SystemExit, match="give 2 to 3"):
+            runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
     for bad, why in (("8e-4:2e-4", "lower value comes first"), ("1e-3:2e-4", "no statistics file at rate 0.001"),
                      ("2e-4", "as SLOW:FAST"), ("slow:8e-4", "'slow' is not a number")):
         monkeypatch.setattr(sys, "argv", ["rate_study.py", *three, "--out", str(out), "--pair", bad])
         with pytest.raises(SystemExit, match=why):
             runpy.run_path(str(SCRIPTS / "rate_study.py"), run_name="__main__")
+
+
+def test_rate_radius_script(tmp_path, capsys, monkeypatch):
+    """Files of two radii: pairs at the same s R and at the same s, each the larger radius minus
+    the smaller with the errors combined; one radius alone, or two files of one radius and rate,
+    are refused."""
+    import math
+
+    import pytest
+
+    from shrinkwarp import cli
+
+    common = ["--d-max", "0.4", "--eps-max", "0.1", "--snapshot-damages", "", "--device", "cpu", "--samples", "2",
+              "--no-plot", "--quiet"]
+    files = {}
+    for radius, rate in ((4, 5e-4), (5, 4e-4), (5, 5e-4)):
+        run, stats = tmp_path / f"r{radius}_{rate:g}.h5", tmp_path / f"r{radius}_{rate:g}_stats.h5"
+        assert cli.main(["run", "--radius", str(radius), "--rate", str(rate), *common, "-o", str(run)]) == 0
+        assert cli.main(["analyze", str(run), "-o", str(stats), "--step", "0.005", "--bootstrap", "10",
+                         "--no-plot"]) == 0
+        files[radius, rate] = stats
+    out, png = tmp_path / "rr.json", tmp_path / "rr.png"
+    _run(SCRIPTS / "rate_radius.py", [*map(str, files.values()), "--out", str(out), "--plot", str(png)],
+         capsys, monkeypatch)
+    summary = json.loads(out.read_text())
+    entries = {(e["radius"], e["rate"]): e for e in summary["entries"]}
+    assert set(entries) == {(4.0, 5e-4), (5.0, 4e-4), (5.0, 5e-4)} and summary["differing_parameters"] == {}
+    assert all(e["K"] == 2 and e["rate_times_radius"] == pytest.approx(e["radius"] * e["rate"])
+               for e in entries.values())
+    (same_sr,), (same_s,) = summary["same_rate_times_radius"], summary["same_rate"]
+    for pair, other in ((same_sr, entries[5.0, 4e-4]), (same_s, entries[5.0, 5e-4])):
+        small = entries[4.0, 5e-4]
+        assert pair["radii"] == [4.0, 5.0] and pair["rates"] == [5e-4, other["rate"]]
+        for key, err in (("peaks_mean", "peaks_sem"), ("d_c", "d_c_err")):
+            assert pair[key]["difference"] == pytest.approx(other[key] - small[key], abs=2e-4)
+            assert pair[key]["error"] == pytest.approx(math.hypot(other[err], small[err]), abs=2e-4)
+    assert png.stat().st_size > 10_000
+    for argv, why in (([files[5, 4e-4], files[5, 5e-4]], "all of one radius"),
+                      ([files[4, 5e-4], files[5, 4e-4], files[5, 4e-4]], "one statistics file per radius and rate")):
+        monkeypatch.setattr(sys, "argv", ["rate_radius.py", *map(str, argv), "--out", str(out)])
+        with pytest.raises(SystemExit, match=why):
+            runpy.run_path(str(SCRIPTS / "rate_radius.py"), run_name="__main__")
 
 
 def test_rate_study_of_another_parameter(tmp_path, capsys, monkeypatch):
