@@ -84,7 +84,7 @@ def plot(entries: list[dict], path: Path, title: str):
             x = np.array([e[key] for e in rows])
             ax.errorbar(x, [e["peaks_mean"] for e in rows], [e["peaks_sem"] or 0 for e in rows], fmt="o-",
                         color=f"C{k}", capsize=3, label=f"R = {radius:g}: mean of the peaks (K = "
-                        + ", ".join(sorted({str(e['K']) for e in rows})) + ")")
+                        + ", ".join(str(k) for k in sorted({e['K'] for e in rows})) + ")")
             ax.errorbar(x * 1.04, [e["d_c"] for e in rows], [e["d_c_err"] or 0 for e in rows], fmt="s", mfc="none",
                         color=f"C{k}", capsize=2, alpha=0.7, label=f"R = {radius:g}: pooled d_c")
     axes[0].set_xlabel("shrinking rate s")

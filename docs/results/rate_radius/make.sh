@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# The summaries and figures of this folder (docs/validation.md, "The rate and the radius"), from the
+# statistics files of the validation folders and the paper campaign; run from anywhere.
+set -eu
+cd "$(dirname "$0")/.."
+S=../../scripts/rate_radius.py
+python $S validation_R15_K8_shrunk/a0p08_rate?e-0[56]_stats.h5 \
+    validation_R30_K20_shrunk/a0p08_rate1e-05_stats.h5 outlines_R30_K8_a0p08/a0p08_rate[24]e-05_shrunk_stats.h5 \
+    outlines_R30_K8_a0p08/a0p08_rate5e-06_shrunk_stats.h5 \
+    validation_R60_K20_shrunk/a0p08_rate?e-0[56]_stats.h5 validation_R60_K20_shrunk/a0p08_rate2p5e-06_stats.h5 \
+    --out rate_radius/a0p08_shrunk.json --plot rate_radius/a0p08_shrunk.png
+python $S validation_R15_K8/a0p08_rate?e-0[56]_stats.h5 validation_R30_K20/a0p08_rate1e-05_stats.h5 \
+    validation_R60_K20/a0p08_rate?e-0[56]_stats.h5 adhesion_R120_K20/a0p08_rate1e-05_stats.h5 \
+    --out rate_radius/a0p08_rest.json --plot rate_radius/a0p08_rest.png
+python $S paper_campaign/stats/paper_adhesion0.08_radius{30,90,120}_stats.h5 \
+    validation_R60_K20_shrunk/a0p08_rate?e-0[56]_stats.h5 validation_R60_K20_shrunk/a0p08_rate2p5e-06_stats.h5 \
+    --out rate_radius/a0p08_campaign.json --plot rate_radius/a0p08_campaign.png
+python $S outlines_R30_K4_adhesion/a0p001_rate?e-05_shrunk_stats.h5 \
+    validation_R60_K20_shrunk_a0p001/a0p001_rate?e-0[56]_stats.h5 \
+    --out rate_radius/a0p001_shrunk.json --plot rate_radius/a0p001_shrunk.png
+python $S outlines_R30_K8_a5/a5_rate?e-0[56]_shrunk_stats.h5 validation_R60_K20_shrunk/a5_rate?e-0[56]_stats.h5 \
+    --out rate_radius/a5_shrunk.json --plot rate_radius/a5_shrunk.png
