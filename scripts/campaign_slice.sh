@@ -11,7 +11,9 @@
 # campaign's output folder. OUT_DIR receives jobs.tgz (jobs/, the sweep record, the logs and the
 # fingerprints of the lattices this machine builds, scripts/lattice_fingerprints.py) and
 # lean.tar.part.NN (the lean files of the finished jobs no earlier call has packed, in parts of at
-# most 15 MB; `cat lean.tar.part.* | tar x` restores them; a job counts as packed once
+# most 15 MiB, as many files as fit PACK_LIMIT_KB, default 56 MiB in all, so that a call returns
+# no more than the device tool takes back, 64 MiB; the rest wait for the next call;
+# `cat lean.tar.part.* | tar x` restores them; a job counts as packed once
 # shipped/NAME, newer than its run file, exists beside the run files, written after its parts are
 # whole in OUT_DIR, so a call cut off while analysing or packing leaves its jobs to the next,
 # removing jobs/ or lean/ does not make a later call redo packed jobs, and a job run again under
@@ -61,6 +63,29 @@ for run in "$folder"/*.h5; do
   fi
 done
 echo "job statistics and lean files: $(( $(date +%s) - t0 )) s, ${#made[@]} new lean file(s)" | tee -a "$log"
+# what one call brings back is limited (the device tool: 64 MiB in all): the lean files go in their
+# order while their tar stays within PACK_LIMIT_KB (default 57344, 56 MiB, leaving room for
+# jobs.tgz and figures.tgz); the others stay unmarked, so the next call packs them
+pack_limit=${PACK_LIMIT_KB:-57344}
+if ! [[ $pack_limit =~ ^[0-9]+$ ]]; then
+  echo "campaign_slice: PACK_LIMIT_KB must be a whole number of KiB, got '$pack_limit': 57344 used" | tee -a "$log" >&2
+  pack_limit=57344
+fi
+packed=() waiting=0 bytes=10240
+for lean in "${made[@]}"; do
+  size=$(stat -c %s "$folder/$lean")
+  size=$(( (size + 511) / 512 * 512 + 512 ))  # the file in the tar, with its header
+  if (( bytes + size <= 10#$pack_limit * 1024 )); then
+    packed+=("$lean"); bytes=$(( bytes + size ))
+  else
+    waiting=$(( waiting + 1 ))
+    (( 10240 + size > 10#$pack_limit * 1024 )) && echo "campaign_slice: $lean is larger than PACK_LIMIT_KB=$pack_limit" \
+      "by itself: not packed until the limit is raised" | tee -a "$log" >&2
+  fi
+done
+(( waiting > 0 )) && echo "campaign_slice: $waiting lean file(s) wait for the next call (PACK_LIMIT_KB=$pack_limit)" \
+  | tee -a "$log"
+made=("${packed[@]}")
 # which lattices this machine builds, for the lean files' round trip (scripts/lattice_fingerprints.py)
 # (FINGERPRINT_ARGS: its options, e.g. "--radii 30 --samples 2"; default R = 30 and 120)
 [ -f "$folder/lattice_fingerprints.json" ] || timeout 120 "$python" "$root/scripts/lattice_fingerprints.py" \

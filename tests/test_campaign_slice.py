@@ -120,3 +120,39 @@ def test_slice_packs_job_statistics_lean_runs_and_figures(tmp_path):
     assert not list((tmp_path / "out").glob("tiny_adhesion5_*.h5"))
     bad = subprocess.run(["bash", str(SCRIPT), str(campaign)], env=env, capture_output=True, text=True)
     assert bad.returncode == 2 and "usage" in bad.stderr
+
+
+def test_slice_packs_no_more_than_the_limit(tmp_path):
+    """PACK_LIMIT_KB: the lean files go in order while their tar fits; the rest wait, unmarked, for
+    the next call; a file larger than the limit by itself says so; a bad limit is said and replaced."""
+    campaign = tmp_path / "tiny.toml"
+    campaign.write_text(CAMPAIGN)
+    env = {**os.environ, "PYTHON": sys.executable, "FINGERPRINT_ARGS": "--radii 5 --samples 1"}
+    env.pop("FIGURES_LIMIT_S", None)
+
+    def slice_(out, limit):
+        return subprocess.run(["bash", str(SCRIPT), str(campaign), "tiny_adhesion0.08_*", "300", str(tmp_path / out)],
+                              env={**env, "PACK_LIMIT_KB": limit}, capture_output=True, text=True, cwd=tmp_path)
+
+    first = slice_("b1", "1")  # nothing fits in 1 KiB
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert "2 lean file(s) wait for the next call (PACK_LIMIT_KB=1)" in first.stdout
+    assert first.stderr.count("by itself: not packed") == 2
+    assert not list((tmp_path / "b1").glob("lean.*")) and not list((tmp_path / "out" / "shipped").iterdir())
+    leans = sorted((tmp_path / "out" / "lean").glob("*.h5"))
+    sizes = [(p.stat().st_size + 511) // 512 * 512 + 512 for p in leans]
+    room = (10240 + sizes[0] + sizes[1] // 2) // 1024  # the first fits, the second does not
+    second = slice_("b2", str(room))
+    assert second.returncode == 0 and "1 lean file(s) wait for the next call" in second.stdout
+    assert "by itself" not in second.stderr
+    tar = tmp_path / "lean2.tar"
+    tar.write_bytes(b"".join(p.read_bytes() for p in sorted((tmp_path / "b2").glob("lean.tar.part.*"))))
+    with tarfile.open(tar) as t:
+        assert t.getnames() == [f"lean/{leans[0].name}"]
+    assert [p.name for p in (tmp_path / "out" / "shipped").iterdir()] == [leans[0].stem]
+    third = slice_("b3", "2m")  # not a number: said, and the default used
+    assert third.returncode == 0 and "must be a whole number of KiB" in third.stderr
+    assert "1 new lean file(s)" in third.stdout and "wait for the next call" not in third.stdout
+    tar.write_bytes(b"".join(p.read_bytes() for p in sorted((tmp_path / "b3").glob("lean.tar.part.*"))))
+    with tarfile.open(tar) as t:
+        assert t.getnames() == [f"lean/{leans[1].name}"]
