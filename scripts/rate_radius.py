@@ -11,9 +11,11 @@ at every radius: it depends on the beams' constants alone); if the loading is to
 layer to follow, runs of the same s R break alike. Per file: radius, rate, s R, K, the mean and
 standard error of the realisations' peaks (each realisation's damage of its largest <M_av> on the
 grid) and the pooled d_c with its bootstrap error. Per pair of files of different radius at the
-same s R (relative difference below 1e-6), and per pair at the same s: the difference of the mean
-peaks (larger radius minus smaller) with its error, sqrt(sem_1^2 + sem_2^2) (different lattices,
-so unpaired), and the same for the pooled d_c. Parameters other than the rate, the radius and the
+same s R (relative difference below 1e-6), per pair at the same s, and per pair at the same s R^2
+(the variable of a relaxation by diffusion, for comparison): the difference of the mean peaks
+(larger radius minus smaller) with its error, sqrt(sem_1^2 + sem_2^2) (different lattices, so
+unpaired), and the same for the pooled d_c; and per list a tally of the peaks' z (number of
+pairs, mean z, sum of z^2, how many within 2). Parameters other than the rate, the radius and the
 bookkeeping that differ between the files are named on stderr and in the summary.
 """
 
@@ -63,6 +65,14 @@ def difference(a: dict, b: dict) -> dict:
         d, e = b[key] - a[key], math.hypot(a[err], b[err])
         out[key] = {"difference": _r(d), "error": _r(e), "z": _r(d / e, 2) if e > 0 else None}
     return out
+
+
+def tally(rows: list[dict]) -> dict:
+    """How a list of pairs sits: their number, the mean of the peaks' z, the sum of its squares and
+    how many lie within 2 (the pairs share files, so they are not independent)."""
+    z = [d["peaks_mean"]["z"] for d in rows if d["peaks_mean"] and d["peaks_mean"]["z"] is not None]
+    return {"pairs": len(z), "mean_z": _r(float(np.mean(z)), 2) if z else None,
+            "sum_z2": _r(float(np.sum(np.square(z))), 2), "within_2": int(sum(abs(v) <= 2 for v in z))}
 
 
 def _same(x: float, y: float) -> bool:
@@ -130,9 +140,19 @@ def main(argv=None):
         "differing_parameters": differing, "entries": entries,
         "same_rate_times_radius": [difference(a, b) for a, b in pairs
                                    if _same(a["rate_times_radius"], b["rate_times_radius"])],
-        "same_rate": [difference(a, b) for a, b in pairs if _same(a["rate"], b["rate"])]}
+        "same_rate": [difference(a, b) for a, b in pairs if _same(a["rate"], b["rate"])],
+        # the other candidate: relaxation by diffusion, a time growing as R^2
+        "same_rate_times_radius_squared": [difference(a, b) for a, b in pairs
+                                           if _same(a["rate"] * a["radius"] ** 2, b["rate"] * b["radius"] ** 2)]}
+    summary["tally"] = {key: tally(summary[key]) for key in ("same_rate_times_radius", "same_rate",
+                                                              "same_rate_times_radius_squared")}
     args.out.write_text(json.dumps(summary, indent=1) + "\n")
     print(f"wrote {args.out}")
+    for key, name in (("same_rate_times_radius", "same s R"), ("same_rate", "same s"),
+                      ("same_rate_times_radius_squared", "same s R^2")):
+        t = summary["tally"][key]
+        if t["pairs"]:
+            print(f"{name}: {t['pairs']} pairs, mean z {t['mean_z']}, sum z^2 {t['sum_z2']}, {t['within_2']} within 2")
     for name, rows in (("same s R", summary["same_rate_times_radius"]), ("same s", summary["same_rate"])):
         for d in rows:
             pk = d["peaks_mean"]

@@ -637,6 +637,11 @@ def test_rate_radius_script(tmp_path, capsys, monkeypatch):
         for key, err in (("peaks_mean", "peaks_sem"), ("d_c", "d_c_err")):
             assert pair[key]["difference"] == pytest.approx(other[key] - small[key], abs=2e-4)
             assert pair[key]["error"] == pytest.approx(math.hypot(other[err], small[err]), abs=2e-4)
+    assert summary["same_rate_times_radius_squared"] == []  # 8e-3, 1e-2, 1.25e-2: no pair
+    tally = summary["tally"]
+    assert tally["same_rate_times_radius"]["pairs"] == tally["same_rate"]["pairs"] == 1
+    assert tally["same_rate_times_radius"]["mean_z"] == round(same_sr["peaks_mean"]["z"], 2)
+    assert tally["same_rate_times_radius_squared"] == {"pairs": 0, "mean_z": None, "sum_z2": 0.0, "within_2": 0}
     assert png.stat().st_size > 10_000
     for argv, why in (([files[5, 4e-4], files[5, 5e-4]], "all of one radius"),
                       ([files[4, 5e-4], files[5, 4e-4], files[5, 4e-4]], "one statistics file per radius and rate")):
