@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The summaries and figures of this folder (docs/validation.md, "The rate and the radius"), from the
-# statistics files of the validation folders and the paper campaign; run from anywhere.
+# statistics files of the validation folders and the paper campaign, and the four runs of stats/
+# (R = 15 and 30 at s R 2.4e-3 and 4.8e-3, made to test the s R prediction, README.md); run from anywhere.
 set -eu
 cd "$(dirname "$0")/.."
 S=../../scripts/rate_radius.py
@@ -8,6 +9,7 @@ python $S validation_R15_K8_shrunk/a0p08_rate?e-0[56]_stats.h5 \
     validation_R30_K20_shrunk/a0p08_rate1e-05_stats.h5 outlines_R30_K8_a0p08/a0p08_rate[24]e-05_shrunk_stats.h5 \
     outlines_R30_K8_a0p08/a0p08_rate5e-06_shrunk_stats.h5 \
     validation_R60_K20_shrunk/a0p08_rate?e-0[56]_stats.h5 validation_R60_K20_shrunk/a0p08_rate2p5e-06_stats.h5 \
+    rate_radius/stats/R*_a0p08_rate*_shrunk_stats.h5 \
     --out rate_radius/a0p08_shrunk.json --plot rate_radius/a0p08_shrunk.png
 python $S validation_R15_K8/a0p08_rate?e-0[56]_stats.h5 validation_R30_K20/a0p08_rate1e-05_stats.h5 \
     validation_R60_K20/a0p08_rate?e-0[56]_stats.h5 adhesion_R120_K20/a0p08_rate1e-05_stats.h5 \
