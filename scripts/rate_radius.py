@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shrinkwarp.analysis.compare import realisation_peaks
 from shrinkwarp.analysis.stats import read_stats
 from shrinkwarp.params import saved_params
 
@@ -45,7 +46,7 @@ def _r(x, nd=4):
 def entry(path: Path) -> tuple[dict, dict]:
     stats = read_stats(path)
     params = saved_params(json.loads(stats["attrs"]["params_json"]))
-    p = stats["curves"]["damage"][np.argmax(stats["per_realisation"]["m_av"], axis=1)]
+    p = realisation_peaks(stats)
     crit = stats["critical"]
     sem = float(p.std(ddof=1) / np.sqrt(len(p))) if len(p) > 1 else float("nan")
     return {"stats": str(path), "radius": float(params["radius"]), "rate": float(params["rate"]),

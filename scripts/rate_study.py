@@ -45,6 +45,7 @@ import numpy as np
 from shrinkwarp.analysis.compare import (
     common_realisations,
     compare_stats,
+    realisation_peaks as peaks,
     realisation_seeds,
 )
 from shrinkwarp.analysis.stats import read_stats, resolve_source, strain_at_damage
@@ -76,11 +77,6 @@ def _params(stats: dict) -> dict:
     """The parameters a statistics file (as ``read_stats`` gives it) records, with those its runs
     predate filled in as they ran (``saved_params``)."""
     return saved_params(json.loads(stats["attrs"]["params_json"]))
-
-
-def peaks(stats: dict) -> np.ndarray:
-    """Each realisation's damage of its largest <M_av> on the grid."""
-    return stats["curves"]["damage"][np.argmax(stats["per_realisation"]["m_av"], axis=1)]
 
 
 def run_details(path: Path, peak_by_seed: dict) -> dict:
@@ -192,10 +188,11 @@ def linear_limit(paths: list[Path], param: str = "rate", resamples: int = 4000, 
     seeds = [realisation_seeds(s) for s in stats]
     if any(s is None for s in seeds):
         raise SystemExit("rate_study: --limit: a file records no lattice seeds, the peaks cannot be paired")
-    common = [int(v) for v in seeds[0] if all(int(v) in set(map(int, t)) for t in seeds[1:])]
+    rows = [{int(v): k for k, v in enumerate(t)} for t in seeds]  # lattice seed -> row, per file
+    common = [v for v in rows[0] if all(v in r for r in rows[1:])]
     if len(common) < 2:
         raise SystemExit("rate_study: --limit: fewer than two lattices in common")
-    table = np.array([[peaks(s)[list(map(int, t)).index(v)] for v in common] for s, t in zip(stats, seeds)])
+    table = np.array([peaks(s)[[r[v] for v in common]] for s, r in zip(stats, rows)])
     fit = np.polyfit(x, table.mean(axis=1), 1)
     rng = np.random.default_rng(seed)
     boot = np.array([np.polyfit(x, table[:, rng.integers(0, len(common), len(common))].mean(axis=1), 1)

@@ -37,7 +37,7 @@ from ..run import lattice_seed
 from .ensemble import peak_bootstrap, peak_on_edge, peak_position
 from .stats import read_stats
 
-__all__ = ["common_realisations", "compare_stats", "curve_test", "paired_d_c", "realisation_seeds"]
+__all__ = ["common_realisations", "compare_stats", "curve_test", "paired_d_c", "realisation_peaks", "realisation_seeds"]
 
 CURVES = ("m_max", "m_second", "m_av")
 
@@ -45,6 +45,12 @@ CURVES = ("m_max", "m_second", "m_av")
 def _per_realisation(stats: dict) -> tuple:
     """The curves of ``CURVES`` that ``stats`` holds per realisation (m_second since 3843f67)."""
     return tuple(name for name in CURVES if name in stats["per_realisation"])
+
+
+def realisation_peaks(stats: dict) -> np.ndarray:
+    """Each realisation's damage of its largest <M_av> on the grid (one per row of a statistics
+    file, as ``read_stats`` gives it): the d_c of a single realisation."""
+    return stats["curves"]["damage"][np.argmax(stats["per_realisation"]["m_av"], axis=1)]
 
 
 def realisation_seeds(stats: dict) -> np.ndarray | None:
