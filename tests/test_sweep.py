@@ -434,19 +434,21 @@ def test_paper_campaign_expands():
 
 def test_rate_radius_campaign_holds_s_r_and_the_paper_lattices():
     """scripts/rate_radius_campaign.toml: R = 60, 90, 120 at 0.08 with s R = 3e-4 (R = 30's at
-    1e-5), on the lattices of the paper campaign's first job at each radius, so the two pair."""
+    1e-5), K = 100 each, on the lattices of the paper campaign's jobs at each radius, job for job,
+    so that each pairs with its twin; the jobs already run keep their names."""
     from pathlib import Path
 
     scripts = Path(__file__).resolve().parents[1] / "scripts"
     jobs = expand_jobs(load_campaign(scripts / "rate_radius_campaign.toml"), root=scripts)
     paper = expand_jobs(load_campaign(scripts / "paper_campaign.toml"), root=scripts)
-    assert [j.params.radius for j in jobs] == [60, 90, 120]
+    assert sorted({j.params.radius for j in jobs}) == [60, 90, 120] and len(jobs) == 12
+    assert {f"rate_radius_radius{r}_s00000" for r in (60, 90, 120)} <= {j.name for j in jobs}
     for job in jobs:
         p = job.params
         assert p.rate * p.radius == pytest.approx(3e-4, rel=1e-12) and p.adhesion == 0.08
         (twin,) = [j.params for j in paper if j.params.radius == p.radius and j.params.adhesion == 0.08
-                   and j.params.first_sample == 0]
-        assert (p.seed, p.first_sample, p.samples, p.delta) == (twin.seed, 0, twin.samples, twin.delta)
+                   and j.params.first_sample == p.first_sample]
+        assert (p.seed, p.samples, p.delta) == (twin.seed, twin.samples, twin.delta)
         # the same parameters but the rate, so only the rate tells the pair apart
         assert p.replace(rate=twin.rate) == twin
 
