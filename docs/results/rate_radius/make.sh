@@ -31,7 +31,8 @@ python $S paper_campaign/stats/paper_adhesion0.08_radius{30,60,90,120}_stats.h5 
 shrinkwarp collapse paper_campaign/stats/paper_adhesion0.08_radius30_stats.h5 \
     rate_radius/campaign/stats/rate_radius_radius{60,90,120}_stats.h5 \
     -o rate_radius/campaign/collapse_sR3e-4_a0p08.json > rate_radius/campaign/collapse_sR3e-4_a0p08.txt
-# adhesion 1: R = 15 (K = 16, CPU, c_dt 0.2, 2026-12-25; its prediction, written before it ran, in
-# stats/R15_a1_PREDICTION.md) at four rates against the campaign's R = 30, 60, 90 at 1e-5
-python $S rate_radius/stats/R15_a1_rate*_stats.h5 paper_campaign/stats/paper_adhesion1_radius{30,60,90}_stats.h5 \
+# adhesion 1: R = 15 (K = 16) at four rates and R = 30 (K = 8) at two (CPU, c_dt 0.2, 2026-12-25; their
+# predictions, written before they ran, in stats/R*_a1_PREDICTION.md) with the campaign's R = 30, 60, 90 at 1e-5
+python $S rate_radius/stats/R15_a1_rate*_stats.h5 rate_radius/stats/R30_a1_rate*_stats.h5 \
+    paper_campaign/stats/paper_adhesion1_radius{30,60,90}_stats.h5 \
     --out rate_radius/a1.json --plot rate_radius/a1.png
