@@ -76,8 +76,8 @@ def tally(rows: list[dict]) -> dict:
             "sum_z2": _r(float(np.sum(np.square(z))), 2), "within_2": int(sum(abs(v) <= 2 for v in z))}
 
 
-def _same(x: float, y: float) -> bool:
-    return abs(x - y) <= 1e-6 * max(abs(x), abs(y))
+def _close(x: float, y: float) -> bool:
+    return math.isclose(x, y, rel_tol=1e-6)
 
 
 def plot(entries: list[dict], path: Path, title: str):
@@ -140,11 +140,11 @@ def main(argv=None):
                 "the rate s and s R; differences: larger radius minus smaller, errors combined in quadrature",
         "differing_parameters": differing, "entries": entries,
         "same_rate_times_radius": [difference(a, b) for a, b in pairs
-                                   if _same(a["rate_times_radius"], b["rate_times_radius"])],
-        "same_rate": [difference(a, b) for a, b in pairs if _same(a["rate"], b["rate"])],
+                                   if _close(a["rate_times_radius"], b["rate_times_radius"])],
+        "same_rate": [difference(a, b) for a, b in pairs if _close(a["rate"], b["rate"])],
         # the other candidate: relaxation by diffusion, a time growing as R^2
         "same_rate_times_radius_squared": [difference(a, b) for a, b in pairs
-                                           if _same(a["rate"] * a["radius"] ** 2, b["rate"] * b["radius"] ** 2)]}
+                                           if _close(a["rate"] * a["radius"] ** 2, b["rate"] * b["radius"] ** 2)]}
     summary["tally"] = {key: tally(summary[key]) for key in ("same_rate_times_radius", "same_rate",
                                                               "same_rate_times_radius_squared")}
     args.out.write_text(json.dumps(summary, indent=1) + "\n")
