@@ -22,12 +22,12 @@ python $S outlines_R30_K4_adhesion/a0p001_rate?e-05_shrunk_stats.h5 \
     --out rate_radius/a0p001_shrunk.json --plot rate_radius/a0p001_shrunk.png
 python $S outlines_R30_K8_a5/a5_rate?e-0[56]_shrunk_stats.h5 validation_R60_K20_shrunk/a5_rate?e-0[56]_stats.h5 \
     --out rate_radius/a5_shrunk.json --plot rate_radius/a5_shrunk.png
-# the direct test (H100, 2026-12-25): the campaign's four radii at its rate 1e-5 and R = 60, 90, 120
-# at s R 3e-4 (scripts/rate_radius_campaign.toml, one job of 25 each, the lattices of the first job)
+# the direct test (H100 and H200, 2026-12-25): the campaign's four radii at its rate 1e-5 and R = 60,
+# 90, 120 at s R 3e-4 (scripts/rate_radius_campaign.toml, K = 75, 50, 50 on the campaign's lattices)
 python $S paper_campaign/stats/paper_adhesion0.08_radius{30,60,90,120}_stats.h5 \
     rate_radius/campaign/stats/rate_radius_radius{60,90,120}_stats.h5 \
     --out rate_radius/a0p08_campaign_sR.json --plot rate_radius/a0p08_campaign_sR.png
-# and their collapse (R = 30 from the campaign, K = 100; the others K = 25): provisional
+# and their collapse (R = 30 from the campaign, K = 100; the others K = 75, 50, 50): provisional
 shrinkwarp collapse paper_campaign/stats/paper_adhesion0.08_radius30_stats.h5 \
     rate_radius/campaign/stats/rate_radius_radius{60,90,120}_stats.h5 \
     -o rate_radius/campaign/collapse_sR3e-4_a0p08.json > rate_radius/campaign/collapse_sR3e-4_a0p08.txt
