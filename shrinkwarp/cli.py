@@ -221,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("-o", "--output", type=Path, default=Path("collapse.json"), help="JSON file of the results")
     col.add_argument("--half-window", default="0.1", help="damage window d_c(R) +- this (default 0.1)")
     col.add_argument("--bootstrap", default="30", help="bootstrap resamples (0: none; default 30)")
+    col.add_argument("--profile", default="25",
+                     help="values of d_c over its search box at which the joint P_b is profiled, 1/nu and the "
+                          "exponents refitted at each (0: none; default 25)")
     col.add_argument("--no-plot", action="store_true", help="no PNG")
 
     crk = sub.add_parser(
@@ -439,12 +442,13 @@ def _cmd_collapse(args) -> int:
 
     half = _number(args.half_window, "half_window", float, "a number in (0, 0.5)", lambda v: 0 < v < 0.5)
     n_boot = _number(args.bootstrap, "bootstrap", int, "0 or an integer >= 2", lambda v: v == 0 or v >= 2)
+    n_profile = _number(args.profile, "profile", int, "0 or an integer >= 2", lambda v: v == 0 or v >= 2)
     _check_output(args.output, derived=True)
     try:
         data = load_scaling_data(args.stats_files)
     except ValueError as exc:
         raise ParameterError("stats_files", "statistics files of at least two different radii", str(exc)) from None
-    result = collapse_analysis(data, half_window=half, n_boot=n_boot)
+    result = collapse_analysis(data, half_window=half, n_boot=n_boot, profile_points=n_profile)
     print(format_table(result, reference=PERCOLATION_2D))
     args.output.write_text(result_to_json(result) + "\n")
     print(f"wrote {args.output}")

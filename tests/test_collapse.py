@@ -36,6 +36,31 @@ def test_collapse_table_json_and_picture(stats_files, tmp_path, capsys):
     assert out.with_suffix(".png").stat().st_size > 10_000
 
 
+def test_collapse_profiles_the_joint_fit_along_d_c(stats_files, tmp_path, capsys):
+    """``--profile N``: N values over the d_c box and the joint fit's own d_c, the lowest P_b of
+    the profile that of the joint fit (within 1 %), two intervals around it; 0: none; 1 refused."""
+    import numpy as np
+
+    out = tmp_path / "c.json"
+    assert cli.main(["collapse", *map(str, stats_files), "--bootstrap", "0", "--profile", "6", "--no-plot",
+                     "-o", str(out)]) == 0
+    assert "joint P_b along d_c" in capsys.readouterr().out
+    result = json.loads(out.read_text())
+    prof, joint = result["profile"], result["fits"]["joint"]
+    values, q = np.array(prof["values"]), np.array(prof["quality"])
+    assert prof["parameter"] == "d_c" and len(values) in (6, 7) and np.all(np.diff(values) > 0)
+    assert joint["params"]["d_c"] in values and len(q) == len(values) == len(prof["inv_nu"])
+    assert q.min() <= 1.01 * joint["quality"] and np.all(q >= 0.99 * q.min())
+    for rise in ("0.01", "0.05"):
+        low, high = prof["intervals"][rise]["d_c"]
+        assert values[0] <= low <= joint["params"]["d_c"] <= high <= values[-1]
+    assert cli.main(["collapse", *map(str, stats_files), "--bootstrap", "0", "--profile", "0", "--no-plot",
+                     "-o", str(out)]) == 0
+    assert "joint P_b along" not in capsys.readouterr().out and json.loads(out.read_text())["profile"] is None
+    assert cli.main(["collapse", *map(str, stats_files), "--profile", "1", "-o", str(out)]) == 2
+    assert "profile" in capsys.readouterr().err
+
+
 def test_collapse_rejects_one_radius(stats_files, capsys):
     assert cli.main(["collapse", str(stats_files[0]), str(stats_files[0])]) == 2
     err = capsys.readouterr().err.strip()

@@ -14,12 +14,14 @@ import pytest
 from shrinkwarp.analysis.scaling import (
     BootstrapStats,
     Curves,
+    Profile,
     bootstrap_collapse,
     fit_collapse,
     fit_dc_shift,
     fit_joint,
     make_curves,
     one_percent_errors,
+    profile,
     quality,
     rescale,
     resample_from_errors,
@@ -389,3 +391,61 @@ def test_parametric_resampler_uses_the_errors():
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # importing / using the module must not warn on good input
         quality(curves, 0.0, 1.0, 0.0)
+
+
+# --------------------------------------------------------------------------------------------------
+# Profile of P_b along one parameter
+# --------------------------------------------------------------------------------------------------
+
+
+def test_profile_of_exact_joint_data_is_lowest_at_the_truth():
+    """Along d_c, with 1/nu and both exponents refitted at each value, the joint P_b of exact data
+    is lowest at the true d_c, rises away from it on both sides, and its 1 % interval holds the
+    truth inside the scanned range; each value's fit keeps that d_c."""
+    import functools
+
+    d_c, inv_nu, beta_nu, gamma_nu, half_o, half_s = JOINT_SETS[0]
+    order = family("order", d_c, inv_nu, beta_nu, half_o)
+    sus = family("susceptibility", d_c, inv_nu, gamma_nu, half_s)
+    fit = functools.partial(fit_joint, order, sus, inv_nu=box(inv_nu, 0.3), beta_nu=box(beta_nu, 0.5),
+                            gamma_nu=box(gamma_nu, 0.3), grid=(1, 5, 5, 5), errors=False)
+    values = d_c + np.array([-0.03, -0.02, -0.01, 0.0, 0.01, 0.02, 0.03])
+    prof = profile(fit, "d_c", values)
+    assert isinstance(prof, Profile) and prof.name == "d_c" and len(prof.fits) == len(values)
+    assert [f.d_c for f in prof.fits] == pytest.approx(values)
+    k = int(np.argmin(prof.quality))
+    assert values[k] == pytest.approx(d_c)
+    assert np.all(np.diff(prof.quality[: k + 1]) < 0) and np.all(np.diff(prof.quality[k:]) > 0)
+    assert prof.fits[k].inv_nu == pytest.approx(inv_nu, rel=0.02)
+    low, high, open_low, open_high = prof.interval(0.01)
+    assert values[0] < low <= d_c <= high < values[-1] and not (open_low or open_high)
+
+
+def test_profile_interval_interpolates_and_flags_open_ends():
+    def made(q):
+        return Profile("d_c", np.arange(len(q), dtype=float), np.array(q, dtype=float), (None,) * len(q))
+
+    # limit 1.1: 1.1 (index 1) is inside, 2.0 outside; on the right 1.05 in, 1.5 out (3 + 0.05 / 0.45)
+    assert made([2.0, 1.1, 1.0, 1.05, 1.5]).interval(0.1) == pytest.approx((1.0, 3 + 0.05 / 0.45, False, False))
+    low, high, open_low, open_high = made([1.0, 1.001, 1.5]).interval(0.01)
+    assert (low, open_low, open_high) == (0.0, True, False) and high == pytest.approx(1 + 0.009 / 0.499)
+    assert made([3.0, 2.0, 1.0]).interval(0.0) == (2.0, 2.0, False, True)
+    with pytest.raises(ValueError, match="rise"):
+        made([1.0, 2.0]).interval(-0.1)
+    with pytest.raises(ValueError, match="no finite"):
+        made([np.inf, np.inf]).interval()
+
+
+def test_profile_rejects_bad_values_and_names():
+    kind, d_c, inv_nu, exponent, half = SINGLE_SETS[2]
+    curves = family(kind, d_c, inv_nu, exponent, half)
+
+    def fit(**kw):
+        ranges = dict(d_c=box(d_c, 0.1), inv_nu=box(inv_nu, 0.2), exponent=box(exponent, 0.2)) | kw
+        return fit_collapse(curves, kind=kind, **ranges, grid=(3, 3, 3), errors=False)
+
+    for values in ([d_c], [d_c, d_c], [d_c + 0.01, d_c], [d_c, np.nan]):
+        with pytest.raises(ValueError, match="increasing"):
+            profile(fit, "d_c", values)
+    with pytest.raises(ValueError, match="not a parameter"):
+        profile(fit, "exponent", [exponent, exponent * 1.1])  # fitted, but named gamma_nu in the fit

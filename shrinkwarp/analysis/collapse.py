@@ -8,6 +8,7 @@ d_c(R) = d_c(inf) + A R^(-1/nu) from the peak positions (MODEL.md section 6, pap
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 
@@ -94,7 +95,8 @@ def _derived_errors(fit) -> dict:
     return out
 
 
-def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, grid=9, log=True) -> dict:
+def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, grid=9, log=True,
+                      profile_points=0) -> dict:
     """Single and joint collapses with both kinds of error, and the d_c(R) fit.
 
     The damage window is ``d_c(R) +- half_window`` around the peaks of the sizes; search boxes
@@ -102,7 +104,15 @@ def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, 
     0 <= beta/nu <= 0.6, 0.5 <= gamma/nu <= 3). A size without a d_c (its <M_av> peaks at an end
     of its damage grid: NaN) takes part in the collapses but not in placing the window or in the
     d_c(R) fits, which use the sizes with a d_c and an error > 0.
+
+    With ``profile_points`` >= 2 the joint fit's ``P_b`` is also profiled along d_c: that many
+    values evenly over the d_c search box and the joint fit's d_c, 1/nu and both exponents refitted over their boxes at
+    each (``scaling.profile``; about as costly as ``profile_points`` joint fits), in the result as
+    ``"profile"`` (None without). Where d_c(R) hardly shifts with R, d_c and 1/nu trade off along
+    a valley of ``P_b``, and the profile shows how far the fit can slide along it.
     """
+    if int(profile_points) != profile_points or profile_points < 0 or profile_points == 1:
+        raise ValueError(f"profile_points must be 0 or an integer >= 2, got {profile_points}")
     if not np.any(np.isfinite(data.d_c)):
         raise ValueError("no size has a d_c (every <M_av> peaks at an end of its damage grid): "
                          "the damage window cannot be placed")
@@ -143,11 +153,18 @@ def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, 
                 kw = dict(kind=name, exponent=(0.0, max(0.1, 2 * fit.exponent)) if name == "order"
                           else (0.5 * fit.exponent, 1.6 * fit.exponent), grid=(5, 5, 5), log=log, **near)
             boot[name] = scaling.bootstrap_collapse(resample(name), n_boot, rng=rng, **kw)
+    prof = None
+    if profile_points:
+        joint = functools.partial(scaling.fit_joint, order, sus, inv_nu=box["inv_nu"], beta_nu=(0.0, 0.6),
+                                  gamma_nu=(0.5, 3.0), grid=(1, grid, grid, grid), log=log, errors=False)
+        # the joint fit's own d_c among the values, so that the profile's lowest is the fit's minimum
+        values = np.union1d(np.linspace(*box["d_c"], int(profile_points)), [fits["joint"].d_c])
+        prof = scaling.profile(joint, "d_c", values)
     ok = _with_d_c(data)
     shift = scaling.fit_dc_shift(data.sizes[ok], data.d_c[ok], d_c_err=data.d_c_err[ok]) if ok.sum() >= 3 else None
     return {"window": window, "fits": fits, "bootstrap": boot, "dc_shift": shift, "sizes": data.sizes,
             "d_c_of_R": data.d_c, "d_c_err_of_R": data.d_c_err,
-            "dc_shift_fixed": _shift_with_fixed_limit(data, fits["joint"].d_c)}
+            "dc_shift_fixed": _shift_with_fixed_limit(data, fits["joint"].d_c), "profile": prof}
 
 
 def _with_d_c(data) -> np.ndarray:
@@ -196,6 +213,35 @@ def _fmt(value, err=None, boot=None):
     return text
 
 
+PROFILE_RISES = (0.01, 0.05)  # the intervals of the profile reported: P_b within 1 % and 5 % of its minimum
+
+
+def _profile_summary(prof) -> dict:
+    """The profile's intervals, each with the range of 1/nu over the values scanned inside it."""
+    out = {}
+    inv_nu = np.array([f.inv_nu for f in prof.fits])
+    for rise in PROFILE_RISES:
+        low, high, open_low, open_high = prof.interval(rise)
+        inside = (prof.values >= low) & (prof.values <= high)
+        nu_range = (float(inv_nu[inside].min()), float(inv_nu[inside].max())) if inside.any() else (np.nan, np.nan)
+        out[rise] = {"d_c": (low, high), "open": (open_low, open_high), "inv_nu": nu_range}
+    return out
+
+
+def _profile_lines(prof) -> list:
+    k = int(np.argmin(prof.quality))
+    lines = [f"\njoint P_b along d_c (1/nu, beta/nu, gamma/nu refitted at each of {len(prof.values)} values, "
+             f"{prof.values[0]:.4f} .. {prof.values[-1]:.4f}; lowest {prof.quality[k]:.4g} at {prof.values[k]:.4f})"]
+    for rise, v in _profile_summary(prof).items():
+        (low, high), (ol, oh), (n0, n1) = v["d_c"], v["open"], v["inv_nu"]
+        ends = f"{'<=' if ol else ''}{low:.4f} .. {'>=' if oh else ''}{high:.4f}"
+        lines.append(f"  within {rise:.0%} of it for d_c {ends}, 1/nu {n0:.3f} .. {n1:.3f} over the values there")
+    lines.append("  d_c       P_b/min   1/nu   beta/nu gamma/nu")
+    for v, q, f in zip(prof.values, prof.quality, prof.fits):
+        lines.append(f"  {v:.4f}   {q / prof.quality[k]:7.4f}  {f.inv_nu:6.3f}  {f.exponent:6.3f}  {f.exponent2:6.3f}")
+    return lines
+
+
 def format_table(result: dict, *, reference: dict | None = None) -> str:
     """A text table: each fit's parameters with 1%-rule errors (-/+) and bootstrap 68% intervals."""
     lines = [f"damage window {result['window'][0]:.3f} .. {result['window'][1]:.3f}; sizes {[float(r) for r in result['sizes']]}"]
@@ -213,6 +259,8 @@ def format_table(result: dict, *, reference: dict | None = None) -> str:
             lines.append(f"  {key:9s} {_fmt(value, err, boot.get(key))}{ref}")
         if fit.on_edge:
             lines.append(f"  warning: on the edge of the search box: {', '.join(fit.on_edge)}")
+    if result.get("profile") is not None:
+        lines += _profile_lines(result["profile"])
     a, a_err, x, x_err = result["dc_shift_fixed"]
     lines.append(f"\nd_c(R) - d_c(inf) = A R^(-1/nu) with d_c(inf) = {result['fits']['joint'].d_c:.4f} of the joint "
                  f"collapse (the paper's Fig. 9): A = {a:.4g} +- {a_err:.3g}, 1/nu = {x:.4f} +- {x_err:.4f}")
@@ -227,6 +275,14 @@ def format_table(result: dict, *, reference: dict | None = None) -> str:
             lines.append("  warning: degenerate: 1/nu at a bound of its range (or the fit failed): d_c(R) shows no "
                          "shift this fit can resolve, and d_c(inf) is a weighted mean of some sizes, not a limit")
     return "\n".join(lines)
+
+
+def _profile_json(prof) -> dict:
+    return {"parameter": prof.name, "values": prof.values.tolist(), "quality": prof.quality.tolist(),
+            "inv_nu": [f.inv_nu for f in prof.fits], "beta_nu": [f.exponent for f in prof.fits],
+            "gamma_nu": [f.exponent2 for f in prof.fits],
+            "intervals": {f"{rise:g}": {"d_c": list(v["d_c"]), "open": list(v["open"]), "inv_nu": list(v["inv_nu"])}
+                          for rise, v in _profile_summary(prof).items()}}
 
 
 def result_to_json(result: dict) -> str:
@@ -248,8 +304,30 @@ def result_to_json(result: dict) -> str:
          for k, v in vars(result["dc_shift"]).items() if np.isscalar(v)},
         "dc_shift_fixed_limit": dict(zip(("A", "A_err", "inv_nu", "inv_nu_err"), result["dc_shift_fixed"])),
         "percolation_2d": PERCOLATION_2D,
+        "profile": None if result.get("profile") is None else _profile_json(result["profile"]),
     }
     return json.dumps(out, indent=1, default=float)
+
+
+def _plot_profile(ax, prof, d_c):
+    """The joint P_b along d_c (relative to its lowest) and the 1/nu refitted there; nothing without a profile."""
+    if prof is None:
+        ax.set_axis_off()
+        return
+    rel = prof.quality / prof.quality.min()
+    ax.plot(prof.values, rel, "o-", ms=3, color="k", label="P_b / min")
+    for rise in PROFILE_RISES:
+        ax.axhline(1 + rise, color="0.6", lw=0.8, ls="--")
+    ax.axvline(d_c, color="C3", lw=0.8, label=f"joint d_c = {d_c:.4f}")
+    ax.set_xlabel("d_c (fixed; 1/nu and the exponents refitted)")
+    ax.set_ylabel("joint P_b / its lowest")
+    ax.set_ylim(0.99, min(1.3, float(np.nanmax(rel)) * 1.01))
+    twin = ax.twinx()
+    twin.plot(prof.values, [f.inv_nu for f in prof.fits], "s:", ms=3, color="C0", label="1/nu")
+    twin.set_ylabel("1/nu", color="C0")
+    ax.set_title(f"P_b along d_c: within {PROFILE_RISES[0]:.0%} for d_c "
+                 f"{prof.interval(PROFILE_RISES[0])[0]:.3f} .. {prof.interval(PROFILE_RISES[0])[1]:.3f}", fontsize=9)
+    ax.legend(fontsize=7, loc="upper center")
 
 
 def plot_collapse(data: ScalingData, result: dict, png):
@@ -282,11 +360,11 @@ def plot_collapse(data: ScalingData, result: dict, png):
     j = fits["joint"]
     axes[0, 1].set_title(f"joint: d_c = {j.d_c:.4f}, 1/nu = {j.inv_nu:.3f}, beta/nu = {j.exponent:.3f}", fontsize=9)
     axes[1, 1].set_title(f"gamma/nu = {j.exponent2:.3f}", fontsize=9)
+    _plot_profile(axes[1, 2], result.get("profile"), j.d_c)
     s = result["dc_shift"]
     ax = axes[0, 2]
     if s is None:
         ax.set_axis_off()
-        axes[1, 2].set_axis_off()
         fig.tight_layout()
         fig.savefig(png, dpi=120)
         plt.close(fig)
@@ -300,7 +378,6 @@ def plot_collapse(data: ScalingData, result: dict, png):
     ax.set_ylabel("d_c(R) - d_c(inf)")
     ax.set_title(f"d_c(inf) = {s.d_c_inf:.4f}" + (" (degenerate fit)" if s.degenerate else ""), fontsize=9)
     ax.legend(fontsize=8)
-    axes[1, 2].set_axis_off()
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     plt.close(fig)

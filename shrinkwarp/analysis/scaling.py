@@ -55,6 +55,8 @@ __all__ = [
     "BootstrapStats",
     "bootstrap_collapse",
     "resample_from_errors",
+    "Profile",
+    "profile",
     "DcShiftFit",
     "fit_dc_shift",
 ]
@@ -843,6 +845,87 @@ def resample_from_errors(curves: Curves) -> Callable[[np.random.Generator], Curv
         return Curves(curves.sizes, curves.x, ys, curves.y_err)
 
     return sample
+
+
+# --------------------------------------------------------------------------------------------------
+# Profile of P_b along one parameter (beyond the paper)
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Profile:
+    """``P_b`` against one parameter, every other parameter refitted at each of its values.
+
+    The 1% rule moves one parameter with the others held at their best values. Where two
+    parameters trade off, e.g. d_c against 1/nu when d_c(R) hardly shifts with R, ``P_b`` has a
+    valley along which the fit can slide with little cost; the profile follows the valley, and
+    :meth:`interval` is the 1% rule along it.
+
+    Attributes:
+        name: the profiled parameter (a key of :attr:`CollapseFit.params`).
+        values: its values, increasing.
+        quality: the smallest ``P_b`` found at each value.
+        fits: the :class:`CollapseFit` at each value (where the other parameters make ``P_b``
+            smallest; their ``on_edge`` says where the search box bounded one of them).
+    """
+
+    name: str
+    values: np.ndarray
+    quality: np.ndarray
+    fits: tuple
+
+    def interval(self, rise: float = 0.01) -> tuple[float, float, bool, bool]:
+        """The run of values around the profile's minimum whose ``P_b`` stays within ``rise``
+        (relative) of that minimum: ``(low, high, open_low, open_high)``.
+
+        The ends are interpolated linearly between neighbouring values; ``open_low`` /
+        ``open_high`` is True where the run reaches the first / last value scanned, so the
+        interval may extend beyond it.
+        """
+        if not (np.isfinite(rise) and rise >= 0):
+            raise ValueError(f"rise must be a number >= 0, got {rise}")
+        v, q = self.values, self.quality
+        if not np.any(np.isfinite(q)):
+            raise ValueError("the profile has no finite P_b")
+        k = int(np.nanargmin(np.where(np.isfinite(q), q, np.nan)))
+        limit = q[k] * (1.0 + rise)
+
+        def end(step):
+            i = k
+            while 0 <= i + step < len(v) and q[i + step] <= limit:
+                i += step
+            j = i + step
+            if not 0 <= j < len(v):
+                return float(v[i]), True
+            if not np.isfinite(q[j]):
+                return float(v[i]), False
+            return float(v[i] + (limit - q[i]) * (v[j] - v[i]) / (q[j] - q[i])), False
+
+        (low, open_low), (high, open_high) = end(-1), end(+1)
+        return low, high, open_low, open_high
+
+
+def profile(fit: Callable[..., CollapseFit], name: str, values) -> Profile:
+    """Profile ``P_b`` along ``name``: ``fit(**{name: value})`` at each of ``values``.
+
+    ``fit`` is a fit with every other argument bound, e.g.
+    ``functools.partial(fit_joint, order, sus, inv_nu=(0.2, 2), beta_nu=(0, 0.6), gamma_nu=(0.5, 3),
+    errors=False)``; the value passed fixes the parameter (its grid axis is a single point), so
+    the remaining ones are searched over their boxes as in a full fit. The fits' edge warnings are
+    silenced (each profile fit records ``on_edge``).
+    """
+    vals = np.asarray(values, dtype=float)
+    if vals.ndim != 1 or len(vals) < 2 or not np.all(np.isfinite(vals)) or np.any(np.diff(vals) <= 0):
+        raise ValueError(f"values must be at least 2 finite, increasing numbers, got {values!r}")
+    fits = []
+    for v in vals:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            f = fit(**{name: float(v)})
+        if name not in f.params:
+            raise ValueError(f"{name!r} is not a parameter of a {f.kind} fit: {sorted(f.params)}")
+        fits.append(f)
+    return Profile(name, vals, np.array([f.quality for f in fits]), tuple(fits))
 
 
 # --------------------------------------------------------------------------------------------------
