@@ -22,7 +22,7 @@ def stats_files(tmp_path_factory):
 
 def test_collapse_table_json_and_picture(stats_files, tmp_path, capsys):
     out = tmp_path / "collapse.json"
-    assert cli.main(["collapse", *map(str, stats_files), "--bootstrap", "2", "-o", str(out)]) == 0
+    assert cli.main(["collapse", *map(str, stats_files), "--bootstrap", "2", "--profile", "3", "-o", str(out)]) == 0
     text = capsys.readouterr().out
     for word in ("order collapse", "susceptibility collapse", "joint collapse", "d_c(inf)", "exact 2D percolation"):
         assert word in text
@@ -50,7 +50,8 @@ def test_collapse_profiles_the_joint_fit_along_d_c(stats_files, tmp_path, capsys
     values, q = np.array(prof["values"]), np.array(prof["quality"])
     assert prof["parameter"] == "d_c" and len(values) in (6, 7) and np.all(np.diff(values) > 0)
     assert joint["params"]["d_c"] in values and len(q) == len(values) == len(prof["inv_nu"])
-    assert q.min() <= 1.01 * joint["quality"] and np.all(q >= 0.99 * q.min())
+    assert q.min() <= 1.01 * joint["quality"]
+    assert len(set(prof["inv_nu"])) > 1 and len(prof["on_edge"]) == len(values)  # 1/nu refitted at each d_c
     for rise in ("0.01", "0.05"):
         low, high = prof["intervals"][rise]["d_c"]
         assert values[0] <= low <= joint["params"]["d_c"] <= high <= values[-1]

@@ -430,6 +430,8 @@ def test_profile_interval_interpolates_and_flags_open_ends():
     low, high, open_low, open_high = made([1.0, 1.001, 1.5]).interval(0.01)
     assert (low, open_low, open_high) == (0.0, True, False) and high == pytest.approx(1 + 0.009 / 0.499)
     assert made([3.0, 2.0, 1.0]).interval(0.0) == (2.0, 2.0, False, True)
+    # no finite P_b next to the run (no overlapping curves there): an open end, not a closed one
+    assert made([np.inf, 1.0, 1.001, np.inf]).interval(0.01) == (1.0, 2.0, True, True)
     with pytest.raises(ValueError, match="rise"):
         made([1.0, 2.0]).interval(-0.1)
     with pytest.raises(ValueError, match="no finite"):

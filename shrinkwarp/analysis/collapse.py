@@ -217,15 +217,23 @@ PROFILE_RISES = (0.01, 0.05)  # the intervals of the profile reported: P_b withi
 
 
 def _profile_summary(prof) -> dict:
-    """The profile's intervals, each with the range of 1/nu over the values scanned inside it."""
+    """The profile's intervals, each with the range of 1/nu over the values scanned inside it and
+    whether a refit there stopped at the edge of a search box (then the interval may be too narrow)."""
     out = {}
     inv_nu = np.array([f.inv_nu for f in prof.fits])
     for rise in PROFILE_RISES:
         low, high, open_low, open_high = prof.interval(rise)
-        inside = (prof.values >= low) & (prof.values <= high)
-        nu_range = (float(inv_nu[inside].min()), float(inv_nu[inside].max())) if inside.any() else (np.nan, np.nan)
-        out[rise] = {"d_c": (low, high), "open": (open_low, open_high), "inv_nu": nu_range}
+        inside = (prof.values >= low) & (prof.values <= high)  # holds the lowest value at least
+        out[rise] = {"d_c": (low, high), "open": (open_low, open_high),
+                     "inv_nu": (float(inv_nu[inside].min()), float(inv_nu[inside].max())),
+                     "edge_inside": any(f.on_edge for f, k in zip(prof.fits, inside) if k)}
     return out
+
+
+def _relative(quality):
+    """P_b over its lowest (as it is where the lowest is 0: exact data)."""
+    low = float(np.min(quality))
+    return quality / low if low > 0 else quality
 
 
 def _profile_lines(prof) -> list:
@@ -235,10 +243,12 @@ def _profile_lines(prof) -> list:
     for rise, v in _profile_summary(prof).items():
         (low, high), (ol, oh), (n0, n1) = v["d_c"], v["open"], v["inv_nu"]
         ends = f"{'<=' if ol else ''}{low:.4f} .. {'>=' if oh else ''}{high:.4f}"
-        lines.append(f"  within {rise:.0%} of it for d_c {ends}, 1/nu {n0:.3f} .. {n1:.3f} over the values there")
-    lines.append("  d_c       P_b/min   1/nu   beta/nu gamma/nu")
-    for v, q, f in zip(prof.values, prof.quality, prof.fits):
-        lines.append(f"  {v:.4f}   {q / prof.quality[k]:7.4f}  {f.inv_nu:6.3f}  {f.exponent:6.3f}  {f.exponent2:6.3f}")
+        edge = "; a refit there stopped at a box edge (*): the range may be too narrow" if v["edge_inside"] else ""
+        lines.append(f"  within {rise:.0%} of it for d_c {ends}, 1/nu {n0:.3f} .. {n1:.3f} over the values there{edge}")
+    lines.append("  d_c       P_b/min   1/nu   beta/nu gamma/nu   (* a refit at the edge of its search box)")
+    for v, r, f in zip(prof.values, _relative(prof.quality), prof.fits):
+        mark = f"  * {', '.join(f.on_edge)}" if f.on_edge else ""
+        lines.append(f"  {v:.4f}   {r:7.4f}  {f.inv_nu:6.3f}  {f.exponent:6.3f}  {f.exponent2:6.3f}{mark}")
     return lines
 
 
@@ -280,8 +290,9 @@ def format_table(result: dict, *, reference: dict | None = None) -> str:
 def _profile_json(prof) -> dict:
     return {"parameter": prof.name, "values": prof.values.tolist(), "quality": prof.quality.tolist(),
             "inv_nu": [f.inv_nu for f in prof.fits], "beta_nu": [f.exponent for f in prof.fits],
-            "gamma_nu": [f.exponent2 for f in prof.fits],
-            "intervals": {f"{rise:g}": {"d_c": list(v["d_c"]), "open": list(v["open"]), "inv_nu": list(v["inv_nu"])}
+            "gamma_nu": [f.exponent2 for f in prof.fits], "on_edge": [list(f.on_edge) for f in prof.fits],
+            "intervals": {f"{rise:g}": {"d_c": list(v["d_c"]), "open": list(v["open"]), "inv_nu": list(v["inv_nu"]),
+                                        "edge_inside": v["edge_inside"]}
                           for rise, v in _profile_summary(prof).items()}}
 
 
@@ -314,20 +325,25 @@ def _plot_profile(ax, prof, d_c):
     if prof is None:
         ax.set_axis_off()
         return
-    rel = prof.quality / prof.quality.min()
-    ax.plot(prof.values, rel, "o-", ms=3, color="k", label="P_b / min")
+    rel = _relative(prof.quality)
+    ax.plot(prof.values, rel, "o-", ms=3, color="k", label="P_b / lowest")
     for rise in PROFILE_RISES:
         ax.axhline(1 + rise, color="0.6", lw=0.8, ls="--")
     ax.axvline(d_c, color="C3", lw=0.8, label=f"joint d_c = {d_c:.4f}")
     ax.set_xlabel("d_c (fixed; 1/nu and the exponents refitted)")
     ax.set_ylabel("joint P_b / its lowest")
-    ax.set_ylim(0.99, min(1.3, float(np.nanmax(rel)) * 1.01))
+    finite = rel[np.isfinite(rel)]
+    if finite.size and finite.min() > 0:
+        ax.set_ylim(0.99, min(1.3, float(finite.max()) * 1.01))
     twin = ax.twinx()
-    twin.plot(prof.values, [f.inv_nu for f in prof.fits], "s:", ms=3, color="C0", label="1/nu")
+    twin.plot(prof.values, [f.inv_nu for f in prof.fits], "s:", ms=3, color="C0", label="1/nu (right)")
     twin.set_ylabel("1/nu", color="C0")
+    low, high, open_low, open_high = prof.interval(PROFILE_RISES[0])
     ax.set_title(f"P_b along d_c: within {PROFILE_RISES[0]:.0%} for d_c "
-                 f"{prof.interval(PROFILE_RISES[0])[0]:.3f} .. {prof.interval(PROFILE_RISES[0])[1]:.3f}", fontsize=9)
-    ax.legend(fontsize=7, loc="upper center")
+                 f"{'<=' if open_low else ''}{low:.3f} .. {'>=' if open_high else ''}{high:.3f}", fontsize=9)
+    lines = ax.get_legend_handles_labels()
+    more = twin.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="best")
 
 
 def plot_collapse(data: ScalingData, result: dict, png):

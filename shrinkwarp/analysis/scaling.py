@@ -879,8 +879,8 @@ class Profile:
         (relative) of that minimum: ``(low, high, open_low, open_high)``.
 
         The ends are interpolated linearly between neighbouring values; ``open_low`` /
-        ``open_high`` is True where the run reaches the first / last value scanned, so the
-        interval may extend beyond it.
+        ``open_high`` is True where the run reaches the first / last value scanned or a value
+        without a finite ``P_b`` (no overlapping curves), so the interval may extend beyond it.
         """
         if not (np.isfinite(rise) and rise >= 0):
             raise ValueError(f"rise must be a number >= 0, got {rise}")
@@ -898,7 +898,7 @@ class Profile:
             if not 0 <= j < len(v):
                 return float(v[i]), True
             if not np.isfinite(q[j]):
-                return float(v[i]), False
+                return float(v[i]), True
             return float(v[i] + (limit - q[i]) * (v[j] - v[i]) / (q[j] - q[i])), False
 
         (low, open_low), (high, open_high) = end(-1), end(+1)
