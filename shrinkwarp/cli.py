@@ -297,6 +297,16 @@ def _check_device(name: str):
         raise ParameterError("device", f"one of {', '.join(available)} on this machine", name)
 
 
+def _stopped_status(exc) -> int:
+    """The exit status of a run or sweep stopped by a signal: 128 + its number, as a shell gives."""
+    import signal
+
+    try:
+        return 128 + int(signal.Signals[exc.reason])
+    except KeyError:
+        return 1
+
+
 def _cmd_run(args) -> int:
     from .plotting import plot_run_patterns
     from .run import run_ensemble
@@ -320,8 +330,15 @@ def _cmd_run(args) -> int:
     if every and seconds:
         raise ParameterError("--checkpoint-seconds", "0 beside --checkpoint-every (one or the other)", args.checkpoint_seconds)
     log = lambda text: print(f"shrinkwarp: warning: {text}", file=sys.stderr)  # noqa: E731
-    summary = run_ensemble(params, args.output, progress=not args.quiet, checkpoint_every=every,
-                           checkpoint_seconds=seconds, resume=args.resume, log=log)
+    from .run import RunStopped, stop_on_signals
+
+    try:
+        with stop_on_signals() as stop:
+            summary = run_ensemble(params, args.output, progress=not args.quiet, checkpoint_every=every,
+                                   checkpoint_seconds=seconds, resume=args.resume, log=log, stop=stop)
+    except RunStopped as exc:
+        print(f"shrinkwarp: {exc}; continue with the same command and --resume", file=sys.stderr)
+        return _stopped_status(exc)
     print(
         f"wrote {summary.path}: {params.samples} realisations, R = {params.radius:g}, "
         f"final damage {', '.join(f'{d:.3f}' for d in summary.final_damage)}, "
@@ -606,7 +623,14 @@ def _cmd_sweep(args) -> int:
     if args.serial:
         from .sweep import run_serial
 
-        records = run_serial(jobs, progress=not args.quiet, record=args.record)
+        from .run import RunStopped
+
+        try:
+            records = run_serial(jobs, progress=not args.quiet, record=args.record)
+        except RunStopped as exc:
+            print(f"shrinkwarp: the sweep {exc}; the same command resumes it"
+                  + (f" (records in {args.record})" if args.record is not None else ""), file=sys.stderr)
+            return _stopped_status(exc)
     else:
         records = run_sweep(jobs, scheduler=args.scheduler, workers=workers, device_count=gpus,
                             progress=not args.quiet, record=args.record)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -15,7 +17,7 @@ from .io import RealisationResult, write_run
 from .params import DYNAMIC_SOLVER_VERSION, Params, describe_differences
 
 __all__ = ["lattice_seed", "build_lattices", "collect_results", "divergence_cause", "diverged_realisation",
-           "divergence_message", "run_ensemble", "RunSummary"]
+           "divergence_message", "run_ensemble", "RunSummary", "RunStopped", "StopRequest", "stop_on_signals"]
 
 
 def lattice_seed(seed: int, index: int) -> int:
@@ -345,8 +347,61 @@ def apply_preload(solver):
     return pre
 
 
+class RunStopped(Exception):
+    """A run stopped on request at the end of a chunk (:func:`stop_on_signals`), its state saved
+    to ``checkpoint`` (``OUTPUT.ckpt``), from which ``resume`` continues it; no run file written."""
+
+    def __init__(self, checkpoint, reason: str):
+        super().__init__(f"stopped by {reason}: its state is in {checkpoint}")
+        self.checkpoint = Path(checkpoint)
+        self.reason = reason
+
+
+class StopRequest:
+    """Whether a stop was asked for (call it: True once asked); ``reason`` names the signal."""
+
+    def __init__(self):
+        self.reason = None
+
+    def __call__(self) -> bool:
+        return self.reason is not None
+
+
+@contextmanager
+def stop_on_signals(signals=(signal.SIGTERM, signal.SIGINT)):
+    """Turn the first of ``signals`` into a request to stop at the end of the current chunk.
+
+    Yields a :class:`StopRequest` to pass as ``run_ensemble(stop=...)``: a run that sees it set
+    saves a checkpoint at the end of its chunk and raises :class:`RunStopped`, so that a job cut
+    off by ``timeout`` (SIGTERM) or Ctrl-C (SIGINT) loses at most one chunk, not the time since its
+    last periodic checkpoint. A second signal acts at once (SIGINT: KeyboardInterrupt; SIGTERM:
+    the default, termination). The previous handlers come back on exit. Outside the main thread
+    (where Python cannot install handlers) the request never fires.
+    """
+    request = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield request
+        return
+
+    def handler(signum, frame):
+        if request.reason is not None:  # the second one: no more waiting for the chunk
+            signal.signal(signum, signal.SIG_DFL)
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            signal.raise_signal(signum)
+            return
+        request.reason = signal.Signals(signum).name
+
+    previous = {s: signal.signal(s, handler) for s in signals}
+    try:
+        yield request
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
 def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_every: int = 0,
-                 checkpoint_seconds: float = 0.0, resume: bool = False, log=print) -> RunSummary:
+                 checkpoint_seconds: float = 0.0, resume: bool = False, log=print, stop=None) -> RunSummary:
     """Simulate ``params.samples`` realisations batched on ``params.device`` and write ``output``.
 
     Args:
@@ -358,6 +413,10 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
             time writing checkpoints (each writes the whole state: about 135 B per cell).
         resume: continue from ``OUTPUT.ckpt`` (made with the same parameters).
         log: where messages about diverging realisations go.
+        stop: optional callable, asked at the end of every chunk (e.g. the :class:`StopRequest` of
+            :func:`stop_on_signals`): when it returns True while a realisation is still active, the
+            state is saved to ``OUTPUT.ckpt`` and :class:`RunStopped` raised (whatever the
+            checkpoint options); ``resume`` continues from there.
     """
     import warp as wp
 
@@ -386,6 +445,7 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
     elif params.preload > 0:
         apply_preload(solver)
     reported = set(np.flatnonzero(solver.counters()["diverged"] >= 0))
+    stop_requested = stop
     chunks = 0
     last_checkpoint = time.perf_counter()
 
@@ -402,6 +462,9 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
             stop = stop or params.on_divergence == "stop-run"
         due = (checkpoint_every and chunks % checkpoint_every == 0) or (
             checkpoint_seconds and time.perf_counter() - last_checkpoint >= checkpoint_seconds)
+        if stop_requested is not None and stop_requested() and counters["active"].any():
+            save_checkpoint(ckpt, params, solver, wall_time=earlier + time.perf_counter() - start)
+            raise RunStopped(ckpt, getattr(stop_requested, "reason", None) or "request")
         if due and counters["active"].any():
             save_checkpoint(ckpt, params, solver, wall_time=earlier + time.perf_counter() - start)
             last_checkpoint = time.perf_counter()

@@ -345,8 +345,9 @@ def done_elsewhere(jobs: list[Job], places) -> dict[str, tuple[Path, str]]:
     return out
 
 
-def run_job(job: Job) -> dict:
-    """Run (or resume, or skip) one job on this worker; returns what happened."""
+def run_job(job: Job, stop=None) -> dict:
+    """Run (or resume, or skip) one job on this worker; returns what happened. ``stop``: as for
+    ``run_ensemble`` (a job stopped raises ``RunStopped``, its checkpoint saved)."""
     from .run import checkpoint_path, run_ensemble
 
     if is_complete(job.path):
@@ -358,7 +359,7 @@ def run_job(job: Job) -> dict:
     resume = checkpoint_path(job.path).is_file()
     started = time.time()
     summary = run_ensemble(params, job.path, progress=False, checkpoint_every=job.checkpoint_every,
-                           checkpoint_seconds=job.checkpoint_seconds, resume=resume)
+                           checkpoint_seconds=job.checkpoint_seconds, resume=resume, stop=stop)
     finished = time.time()
     # wall_time, solve_time and cell_steps are this call's (a resumed job's earlier attempts are
     # in run_wall_time, the run file's total); the parameters tell the dry run which job of a later
@@ -460,7 +461,7 @@ def _write_record(path, jobs, records, started, finished, workers, mode, earlier
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    recorded = {r["job"] for r in records}
+    recorded = {r["job"] for r in records if r.get("status") != "stopped"}  # a stopped job is still to finish
     data = {"mode": mode, "version": __version__, "jobs": [j.name for j in jobs],
             "pending": [j.name for j in jobs if j.name not in recorded], "records": records,
             "timing": sweep_timing(records, started, finished, workers), "earlier": list(earlier)}
@@ -484,8 +485,15 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
     job is recorded and the next one runs (no retries, unlike the Dask path's three); an
     interrupted one resumes from its checkpoint when the sweep is started again. ``record``: a
     JSON file for the records and :func:`sweep_timing`, written after every job (so a killed sweep
-    keeps what it did), not written when nothing was left to run."""
+    keeps what it did), not written when nothing was left to run.
+
+    SIGTERM or SIGINT (``timeout``, Ctrl-C) stops the sweep at the end of the running job's chunk
+    (``run.stop_on_signals``): that job's state goes to its checkpoint, it is recorded as
+    "stopped" (and stays pending), the record is written and ``RunStopped`` raised; a signal
+    between jobs stops the sweep before the next one."""
     from tqdm.auto import tqdm
+
+    from .run import RunStopped, stop_on_signals
 
     started = time.time()
     _refuse_stale(jobs)
@@ -493,10 +501,20 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
     records = [{"job": job.name, "status": "skipped"} for job in jobs if job not in todo]
     earlier = earlier_records(record) if record is not None else []
     failed = 0
-    with tqdm(total=len(todo), unit="job", disable=not progress) as bar:
+    with stop_on_signals() as stop, tqdm(total=len(todo), unit="job", disable=not progress) as bar:
         for job in todo:
+            if stop():  # asked between two jobs
+                raise RunStopped("(no job running)", stop.reason)
+            begun = time.time()
             try:
-                records.append(run_job(job))
+                records.append(run_job(job, stop=stop))
+            except RunStopped as exc:
+                records.append({"job": job.name, "status": "stopped", "reason": exc.reason, "started": begun,
+                                "finished": time.time(), "wall_time": time.time() - begun,
+                                "checkpoint": str(exc.checkpoint), "worker": "main"})
+                if record is not None:
+                    _write_record(record, jobs, records, started, time.time(), ["main"], "serial", earlier)
+                raise
             except Exception as exc:  # noqa: BLE001 - a failed job is reported, the sweep goes on
                 failed += 1
                 records.append({"job": job.name, "status": "failed", "error": f"{type(exc).__name__}: {exc}"})

@@ -50,6 +50,75 @@ def test_killed_run_resumes_to_identical_results(tmp_path):
         np.testing.assert_array_equal(first[key], second[key], err_msg=key)
 
 
+def test_a_stop_request_saves_a_checkpoint_at_a_chunk_end_and_resumes_identically(tmp_path):
+    """``stop``: asked at every chunk end; once True, the state goes to OUTPUT.ckpt (without any
+    checkpoint option), RunStopped is raised and no run file written; resuming gives the results
+    of a run never stopped."""
+    from shrinkwarp.run import RunStopped, StopRequest
+
+    reference = tmp_path / "reference.h5"
+    run_ensemble(PARAMS, reference, progress=False)
+    out = tmp_path / "run.h5"
+    asked = []
+
+    class AtTheThirdChunk(StopRequest):  # as a signal arriving during the third chunk
+        def __call__(self):
+            asked.append(1)
+            if len(asked) == 3:
+                self.reason = "SIGTERM"
+            return super().__call__()
+
+    with pytest.raises(RunStopped, match="stopped by SIGTERM") as stopped:
+        run_ensemble(PARAMS, out, progress=False, stop=AtTheThirdChunk())
+    assert len(asked) == 3 and stopped.value.checkpoint == checkpoint_path(out) and stopped.value.reason == "SIGTERM"
+    assert not out.exists() and checkpoint_path(out).exists()
+    run_ensemble(PARAMS, out, progress=False, resume=True)
+    assert not checkpoint_path(out).exists()
+    first, second = _datasets(reference), _datasets(out)
+    assert first.keys() == second.keys()
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+
+
+def test_sigterm_stops_a_run_with_a_checkpoint_that_resumes(tmp_path):
+    """`shrinkwarp run` under SIGTERM (what `timeout` sends): it stops at the end of its chunk,
+    saves its state, exits 143 saying how to go on, and --resume finishes it as if never stopped
+    (without the handler SIGTERM would kill it: return code -15 and no message)."""
+    reference = tmp_path / "reference.h5"
+    run_ensemble(PARAMS, reference, progress=False)
+    out = tmp_path / "run.h5"
+    proc = _cli([*ARGS, "--checkpoint-every", "1", "-o", str(out)], tmp_path)
+    ckpt = checkpoint_path(out)
+    deadline = time.time() + 120
+    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)  # the first chunk is done: the handler is in place
+    assert proc.poll() is None, "the run finished before it could be stopped; make it longer"
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "stopped by SIGTERM" in err and "--resume" in err
+    assert not out.exists() and ckpt.exists()
+    resumed = _cli([*ARGS, "--checkpoint-every", "1", "--resume", "-o", str(out)], tmp_path)
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    first, second = _datasets(reference), _datasets(out)
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+
+
+def test_stop_on_signals_asks_once_then_acts_and_restores_the_handlers():
+    from shrinkwarp.run import stop_on_signals
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    with stop_on_signals() as request:
+        assert not request() and request.reason is None
+        signal.raise_signal(signal.SIGINT)
+        assert request() and request.reason == "SIGINT"
+        with pytest.raises(KeyboardInterrupt):  # the second one acts at once
+            signal.raise_signal(signal.SIGINT)
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
 def test_checkpoints_by_the_clock(tmp_path, monkeypatch):
     """checkpoint_seconds: a checkpoint at the end of every chunk when the interval is tiny, none
     in a run shorter than the interval; either way the results are those of a run without."""

@@ -91,7 +91,7 @@ def test_a_killed_sweep_keeps_the_records_of_its_finished_jobs(tmp_path, monkeyp
     jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)[:3]
     calls = []
 
-    def fake_run_job(job):
+    def fake_run_job(job, stop=None):
         calls.append(job.name)
         if len(calls) == 2:
             raise KeyboardInterrupt
@@ -116,3 +116,37 @@ def test_a_killed_sweep_keeps_the_records_of_its_finished_jobs(tmp_path, monkeyp
         assert len(data["records"]) == 3 and len(data["earlier"]) == before, n
         assert data["timing"]["jobs_run"] == 3 and data["timing"]["cell_steps"] == 3000
     assert [r["job"] for r in data["earlier"]] == [jobs[0].name] + [j.name for j in jobs]
+
+
+def test_a_stopped_sweep_records_the_stopped_job_as_pending(tmp_path, monkeypatch):
+    """A job stopped by a signal (RunStopped, its checkpoint saved) is recorded as "stopped" and
+    stays pending with the jobs after it, which do not start; the sweep raises RunStopped, and
+    ``sweep --serial`` exits with 128 + the signal's number, saying how to go on."""
+    import pytest
+
+    from shrinkwarp import sweep
+    from shrinkwarp.run import RunStopped
+
+    campaign = tmp_path / "campaign.toml"
+    campaign.write_text(CAMPAIGN)
+    jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)[:3]
+    calls = []
+
+    def fake_run_job(job, stop=None):
+        calls.append(job.name)
+        if len(calls) == 2:
+            raise RunStopped(job.path.with_suffix(".h5.ckpt"), "SIGTERM")
+        return {"job": job.name, "status": "ran", "worker": "main", "device": "cpu", "wall_time": 1.0,
+                "started": 0.0, "finished": 1.0, "cell_steps": 1000}
+
+    monkeypatch.setattr(sweep, "run_job", fake_run_job)
+    record = tmp_path / "record.json"
+    with pytest.raises(RunStopped):
+        sweep.run_serial(jobs, progress=False, record=record)
+    assert calls == [jobs[0].name, jobs[1].name]
+    data = json.loads(record.read_text())
+    assert [(r["job"], r["status"]) for r in data["records"]] == [(jobs[0].name, "ran"), (jobs[1].name, "stopped")]
+    assert data["records"][1]["reason"] == "SIGTERM" and data["records"][1]["checkpoint"].endswith(".ckpt")
+    assert data["pending"] == [jobs[1].name, jobs[2].name] and data["timing"]["jobs_run"] == 1
+    calls.clear()
+    assert cli.main(["sweep", str(campaign), "--serial", "--quiet", "--record", str(record)]) == 143
