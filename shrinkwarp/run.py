@@ -349,11 +349,13 @@ def apply_preload(solver):
 
 class RunStopped(Exception):
     """A run stopped on request at the end of a chunk (:func:`stop_on_signals`), its state saved
-    to ``checkpoint`` (``OUTPUT.ckpt``), from which ``resume`` continues it; no run file written."""
+    to ``checkpoint`` (``OUTPUT.ckpt``), from which ``resume`` continues it; no run file written.
+    ``checkpoint`` None: stopped between two runs (a sweep's jobs), nothing to save."""
 
     def __init__(self, checkpoint, reason: str):
-        super().__init__(f"stopped by {reason}: its state is in {checkpoint}")
-        self.checkpoint = Path(checkpoint)
+        where = f"its state is in {checkpoint}" if checkpoint is not None else "between two jobs"
+        super().__init__(f"stopped by {reason}: {where}")
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
         self.reason = reason
 
 
@@ -367,6 +369,9 @@ class StopRequest:
         return self.reason is not None
 
 
+REPEAT_GRACE_S = 2.0  # a SIGTERM this soon after the first is its echo (GNU timeout sends two), not a second
+
+
 @contextmanager
 def stop_on_signals(signals=(signal.SIGTERM, signal.SIGINT)):
     """Turn the first of ``signals`` into a request to stop at the end of the current chunk.
@@ -374,30 +379,35 @@ def stop_on_signals(signals=(signal.SIGTERM, signal.SIGINT)):
     Yields a :class:`StopRequest` to pass as ``run_ensemble(stop=...)``: a run that sees it set
     saves a checkpoint at the end of its chunk and raises :class:`RunStopped`, so that a job cut
     off by ``timeout`` (SIGTERM) or Ctrl-C (SIGINT) loses at most one chunk, not the time since its
-    last periodic checkpoint. A second signal acts at once (SIGINT: KeyboardInterrupt; SIGTERM:
-    the default, termination). The previous handlers come back on exit. Outside the main thread
-    (where Python cannot install handlers) the request never fires.
+    last periodic checkpoint. A second signal acts as soon as Python runs again (a second SIGINT:
+    KeyboardInterrupt; a SIGTERM more than ``REPEAT_GRACE_S`` after the first: termination; GNU
+    ``timeout`` sends SIGTERM to the process and then to its group, so a repeat within that time
+    is the same request). The previous handlers come back on exit. Outside the main thread (where
+    Python cannot install handlers) the request never fires.
     """
     request = StopRequest()
     if threading.current_thread() is not threading.main_thread():
         yield request
         return
+    first = {}
 
     def handler(signum, frame):
-        if request.reason is not None:  # the second one: no more waiting for the chunk
+        if request.reason is None:
+            request.reason = signal.Signals(signum).name
+            first[signum] = time.monotonic()
+        elif signum == signal.SIGINT:  # a second Ctrl-C: no more waiting for the chunk
+            signal.signal(signum, signal.default_int_handler)
+            raise KeyboardInterrupt
+        elif time.monotonic() - first.get(signum, -math.inf) > REPEAT_GRACE_S:
             signal.signal(signum, signal.SIG_DFL)
-            if signum == signal.SIGINT:
-                raise KeyboardInterrupt
             signal.raise_signal(signum)
-            return
-        request.reason = signal.Signals(signum).name
 
     previous = {s: signal.signal(s, handler) for s in signals}
     try:
         yield request
     finally:
         for s, h in previous.items():
-            signal.signal(s, h)
+            signal.signal(s, h if h is not None else signal.SIG_DFL)  # None: a handler set from C
 
 
 def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_every: int = 0,
@@ -462,6 +472,8 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
             stop = stop or params.on_divergence == "stop-run"
         due = (checkpoint_every and chunks % checkpoint_every == 0) or (
             checkpoint_seconds and time.perf_counter() - last_checkpoint >= checkpoint_seconds)
+        if stop:  # the run ends here and writes its file (on_divergence "stop-run")
+            return True
         if stop_requested is not None and stop_requested() and counters["active"].any():
             save_checkpoint(ckpt, params, solver, wall_time=earlier + time.perf_counter() - start)
             raise RunStopped(ckpt, getattr(stop_requested, "reason", None) or "request")

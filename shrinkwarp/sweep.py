@@ -439,7 +439,7 @@ def sweep_timing(records: list[dict], started: float, finished: float, workers: 
 
 def earlier_records(path) -> list[dict]:
     """What an existing record file holds of earlier sweeps: the records of its jobs that ran,
-    resumed or failed, and its own ``earlier`` ones (a rerun into the same file keeps them, where
+    resumed, failed or were stopped, and its own ``earlier`` ones (a rerun into the same file keeps them, where
     it used to overwrite them with 'skipped'); [] without a readable file."""
     try:
         data = json.loads(Path(path).read_text())
@@ -504,14 +504,14 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
     with stop_on_signals() as stop, tqdm(total=len(todo), unit="job", disable=not progress) as bar:
         for job in todo:
             if stop():  # asked between two jobs
-                raise RunStopped("(no job running)", stop.reason)
+                raise RunStopped(None, stop.reason)
             begun = time.time()
             try:
                 records.append(run_job(job, stop=stop))
             except RunStopped as exc:
                 records.append({"job": job.name, "status": "stopped", "reason": exc.reason, "started": begun,
                                 "finished": time.time(), "wall_time": time.time() - begun,
-                                "checkpoint": str(exc.checkpoint), "worker": "main"})
+                                "checkpoint": str(exc.checkpoint), "worker": "main"})  # no cell-steps: not a rate
                 if record is not None:
                     _write_record(record, jobs, records, started, time.time(), ["main"], "serial", earlier)
                 raise

@@ -80,6 +80,40 @@ def test_a_stop_request_saves_a_checkpoint_at_a_chunk_end_and_resumes_identicall
         np.testing.assert_array_equal(first[key], second[key], err_msg=key)
 
 
+def test_a_stop_in_the_chunk_of_a_stop_run_divergence_ends_the_run_as_without(tmp_path, monkeypatch):
+    """on_divergence "stop-run" ends the run at the chunk of the divergence; a stop request in that
+    chunk must not turn this into a checkpoint (whose resume would run on past the divergence,
+    which it already reported): the run file is that of a run without the request."""
+    import shrinkwarp.model as model
+    from shrinkwarp.run import StopRequest
+
+    build = model.build_model
+
+    def first_too_fast(*args, **kwargs):  # realisation 0 diverges within a few steps, 1 runs on
+        m = build(*args, **kwargs)
+        dt = m.sample_dt.numpy()
+        dt[0] *= 30
+        m.sample_dt.assign(dt)
+        return m
+
+    monkeypatch.setattr(model, "build_model", first_too_fast)
+    params = PARAMS.replace(on_divergence="stop-run")
+    reference = tmp_path / "reference.h5"
+    run_ensemble(params, reference, progress=False, log=lambda message: None)
+    request = StopRequest()
+
+    def log(message):  # a signal arriving in the chunk of the divergence
+        request.reason = "SIGTERM"
+
+    out = tmp_path / "run.h5"
+    run_ensemble(params, out, progress=False, log=log, stop=request)
+    assert request() and out.exists() and not checkpoint_path(out).exists()
+    first, second = _datasets(reference), _datasets(out)
+    assert first.keys() == second.keys()
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+
+
 def test_sigterm_stops_a_run_with_a_checkpoint_that_resumes(tmp_path):
     """`shrinkwarp run` under SIGTERM (what `timeout` sends): it stops at the end of its chunk,
     saves its state, exits 143 saying how to go on, and --resume finishes it as if never stopped
@@ -117,6 +151,12 @@ def test_stop_on_signals_asks_once_then_acts_and_restores_the_handlers():
         with pytest.raises(KeyboardInterrupt):  # the second one acts at once
             signal.raise_signal(signal.SIGINT)
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    # GNU timeout sends SIGTERM to the process and then to its group: the echo is the same request
+    with stop_on_signals() as request:
+        signal.raise_signal(signal.SIGTERM)
+        signal.raise_signal(signal.SIGTERM)
+        assert request.reason == "SIGTERM"  # and this process is still alive
+    assert signal.getsignal(signal.SIGTERM) == before[1]
 
 
 def test_checkpoints_by_the_clock(tmp_path, monkeypatch):

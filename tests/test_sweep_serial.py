@@ -150,3 +150,48 @@ def test_a_stopped_sweep_records_the_stopped_job_as_pending(tmp_path, monkeypatc
     assert data["pending"] == [jobs[1].name, jobs[2].name] and data["timing"]["jobs_run"] == 1
     calls.clear()
     assert cli.main(["sweep", str(campaign), "--serial", "--quiet", "--record", str(record)]) == 143
+
+
+def test_a_serial_sweep_hands_its_stop_request_to_the_running_job(tmp_path, monkeypatch):
+    """run_serial's stop request reaches run_ensemble: a request at the job's third chunk leaves
+    its checkpoint (no run file) and a "stopped" record; the next sweep resumes it to the file of
+    an uninterrupted run."""
+    from contextlib import contextmanager
+
+    import numpy as np
+    import pytest
+
+    from shrinkwarp import run, sweep
+    from shrinkwarp.run import RunStopped, StopRequest
+    from test_run import _datasets
+
+    campaign = tmp_path / "campaign.toml"
+    campaign.write_text(CAMPAIGN)
+    job = expand_jobs(load_campaign(campaign), root=campaign.parent)[0]
+    reference = tmp_path / "reference.h5"
+    run.run_ensemble(job.params, reference, progress=False)
+
+    class AtTheThirdChunk(StopRequest):
+        asked = 0
+
+        def __call__(self):
+            self.asked += 1
+            if self.asked == 3:
+                self.reason = "SIGTERM"
+            return super().__call__()
+
+    @contextmanager
+    def fake_signals():
+        yield AtTheThirdChunk()
+
+    with monkeypatch.context() as m:
+        m.setattr(run, "stop_on_signals", fake_signals)
+        record = tmp_path / "record.json"
+        with pytest.raises(RunStopped):
+            sweep.run_serial([job], progress=False, record=record)
+    assert not job.path.exists() and run.checkpoint_path(job.path).exists()
+    assert [r["status"] for r in json.loads(record.read_text())["records"]] == ["stopped"]
+    assert [r["status"] for r in sweep.run_serial([job], progress=False)] == ["resumed"]
+    first, second = _datasets(reference), _datasets(job.path)
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
