@@ -509,8 +509,9 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
             try:
                 records.append(run_job(job, stop=stop))
             except RunStopped as exc:
+                now = time.time()
                 records.append({"job": job.name, "status": "stopped", "reason": exc.reason, "started": begun,
-                                "finished": time.time(), "wall_time": time.time() - begun,
+                                "finished": now, "wall_time": now - begun,
                                 "checkpoint": str(exc.checkpoint), "worker": "main"})  # no cell-steps: not a rate
                 if record is not None:
                     _write_record(record, jobs, records, started, time.time(), ["main"], "serial", earlier)

@@ -14,7 +14,7 @@ import pytest
 from helpers import make_solver
 from shrinkwarp.params import Params
 from shrinkwarp.run import checkpoint_path, run_ensemble
-from test_run import _datasets
+from test_run import assert_same_datasets
 
 ARGS = ["--radius", "6", "--samples", "2", "--seed", "11", "--rate", "1e-4", "--d-max", "0.3",
         "--chunk-steps", "100", "--snapshot-damages", "0.1,0.2", "--quiet", "--no-plot"]
@@ -26,15 +26,21 @@ def _cli(args, cwd):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def _cli_past_its_first_checkpoint(out, cwd):
+    """`shrinkwarp run` writing ``out`` with a checkpoint every chunk, once its first is written."""
+    proc = _cli([*ARGS, "--checkpoint-every", "1", "-o", str(out)], cwd)
+    deadline = time.time() + 120
+    while not checkpoint_path(out).exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    return proc
+
+
 def test_killed_run_resumes_to_identical_results(tmp_path):
     reference = tmp_path / "reference.h5"
     run_ensemble(PARAMS, reference, progress=False)
     out = tmp_path / "run.h5"
-    proc = _cli([*ARGS, "--checkpoint-every", "1", "-o", str(out)], tmp_path)
+    proc = _cli_past_its_first_checkpoint(out, tmp_path)
     ckpt = checkpoint_path(out)
-    deadline = time.time() + 120
-    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
     time.sleep(random.Random(os.getpid()).uniform(0.0, 0.8))  # a random moment, checkpoint writes included
     assert proc.poll() is None, "the run finished before it could be killed; make it longer"
     os.kill(proc.pid, signal.SIGKILL)
@@ -44,10 +50,7 @@ def test_killed_run_resumes_to_identical_results(tmp_path):
     _, err = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, err
     assert not ckpt.exists()
-    first, second = _datasets(reference), _datasets(out)
-    assert first.keys() == second.keys()
-    for key in first:
-        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    assert_same_datasets(reference, out)
 
 
 def test_a_stop_request_saves_a_checkpoint_at_a_chunk_end_and_resumes_identically(tmp_path):
@@ -74,10 +77,7 @@ def test_a_stop_request_saves_a_checkpoint_at_a_chunk_end_and_resumes_identicall
     assert not out.exists() and checkpoint_path(out).exists()
     run_ensemble(PARAMS, out, progress=False, resume=True)
     assert not checkpoint_path(out).exists()
-    first, second = _datasets(reference), _datasets(out)
-    assert first.keys() == second.keys()
-    for key in first:
-        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    assert_same_datasets(reference, out)
 
 
 def test_a_stop_in_the_chunk_of_a_stop_run_divergence_ends_the_run_as_without(tmp_path, monkeypatch):
@@ -108,10 +108,7 @@ def test_a_stop_in_the_chunk_of_a_stop_run_divergence_ends_the_run_as_without(tm
     out = tmp_path / "run.h5"
     run_ensemble(params, out, progress=False, log=log, stop=request)
     assert request() and out.exists() and not checkpoint_path(out).exists()
-    first, second = _datasets(reference), _datasets(out)
-    assert first.keys() == second.keys()
-    for key in first:
-        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    assert_same_datasets(reference, out)
 
 
 def test_sigterm_stops_a_run_with_a_checkpoint_that_resumes(tmp_path):
@@ -121,11 +118,8 @@ def test_sigterm_stops_a_run_with_a_checkpoint_that_resumes(tmp_path):
     reference = tmp_path / "reference.h5"
     run_ensemble(PARAMS, reference, progress=False)
     out = tmp_path / "run.h5"
-    proc = _cli([*ARGS, "--checkpoint-every", "1", "-o", str(out)], tmp_path)
+    proc = _cli_past_its_first_checkpoint(out, tmp_path)  # the first chunk is done: the handler is in place
     ckpt = checkpoint_path(out)
-    deadline = time.time() + 120
-    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.02)  # the first chunk is done: the handler is in place
     assert proc.poll() is None, "the run finished before it could be stopped; make it longer"
     os.kill(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
@@ -135,9 +129,7 @@ def test_sigterm_stops_a_run_with_a_checkpoint_that_resumes(tmp_path):
     resumed = _cli([*ARGS, "--checkpoint-every", "1", "--resume", "-o", str(out)], tmp_path)
     _, err = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, err
-    first, second = _datasets(reference), _datasets(out)
-    for key in first:
-        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    assert_same_datasets(reference, out)
 
 
 def test_stop_on_signals_asks_once_then_acts_and_restores_the_handlers():
@@ -177,9 +169,7 @@ def test_checkpoints_by_the_clock(tmp_path, monkeypatch):
         chunks = -(-steps // PARAMS.chunk_steps)
         # every chunk while a realisation is active: all but the last (after which none is)
         assert len(written) == (chunks - 1 if expect_many else 0) and not checkpoint_path(out).exists()
-        first, second = _datasets(reference), _datasets(out)
-        for key in first:
-            np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+        assert_same_datasets(reference, out)
     # by a clock that advances 1 s a chunk: with 2.5 s, one checkpoint every third chunk, each
     # interval counted from the last checkpoint
     from types import SimpleNamespace

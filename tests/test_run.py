@@ -20,6 +20,14 @@ def _datasets(path):
     return out
 
 
+def assert_same_datasets(a, b):
+    """Two HDF5 files hold the same datasets, bit for bit."""
+    first, second = _datasets(a), _datasets(b)
+    assert first.keys() == second.keys()
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+
+
 @pytest.fixture(scope="module")
 def batch_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("run") / "batch.h5"
@@ -42,10 +50,7 @@ def test_realisation_alone_equals_realisation_in_batch(batch_file, tmp_path):
 def test_same_seed_same_file_contents(batch_file, tmp_path):
     again = tmp_path / "again.h5"
     run_ensemble(Params(samples=4, seed=7, **FAST), again, progress=False)
-    first, second = _datasets(batch_file), _datasets(again)
-    assert first.keys() == second.keys()
-    for key in first:
-        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    assert_same_datasets(batch_file, again)
     with h5py.File(batch_file) as f, h5py.File(again) as g:
         assert f.attrs["params_json"] == g.attrs["params_json"]
 

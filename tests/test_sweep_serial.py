@@ -78,6 +78,19 @@ def test_the_gpu_of_a_worker():
     assert cuda_device_for("2", 1) == "cuda:0" and cuda_device_for("tcp://10.0.0.1:4242", 4) == "cuda:0"
 
 
+def _run_job_failing_second(calls, exc):
+    """A stand-in for sweep.run_job: each call appended to ``calls``; the second raises ``exc()``."""
+
+    def fake_run_job(job, stop=None):
+        calls.append(job.name)
+        if len(calls) == 2:
+            raise exc(job)
+        return {"job": job.name, "status": "ran", "worker": "main", "device": "cpu", "wall_time": 1.0,
+                "started": 0.0, "finished": 1.0, "cell_steps": 1000}
+
+    return fake_run_job
+
+
 def test_a_killed_sweep_keeps_the_records_of_its_finished_jobs(tmp_path, monkeypatch):
     """The record is written after every job: a sweep stopped in its second job (here by a
     KeyboardInterrupt, which no job handler catches) leaves the first job's record and names the
@@ -90,15 +103,7 @@ def test_a_killed_sweep_keeps_the_records_of_its_finished_jobs(tmp_path, monkeyp
     campaign.write_text(CAMPAIGN)
     jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)[:3]
     calls = []
-
-    def fake_run_job(job, stop=None):
-        calls.append(job.name)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return {"job": job.name, "status": "ran", "worker": "main", "device": "cpu", "wall_time": 1.0,
-                "started": 0.0, "finished": 1.0, "cell_steps": 1000}
-
-    monkeypatch.setattr(sweep, "run_job", fake_run_job)
+    monkeypatch.setattr(sweep, "run_job", _run_job_failing_second(calls, lambda job: KeyboardInterrupt()))
     record = tmp_path / "record.json"
     with pytest.raises(KeyboardInterrupt):
         sweep.run_serial(jobs, progress=False, record=record)
@@ -131,15 +136,8 @@ def test_a_stopped_sweep_records_the_stopped_job_as_pending(tmp_path, monkeypatc
     campaign.write_text(CAMPAIGN)
     jobs = expand_jobs(load_campaign(campaign), root=campaign.parent)[:3]
     calls = []
-
-    def fake_run_job(job, stop=None):
-        calls.append(job.name)
-        if len(calls) == 2:
-            raise RunStopped(job.path.with_suffix(".h5.ckpt"), "SIGTERM")
-        return {"job": job.name, "status": "ran", "worker": "main", "device": "cpu", "wall_time": 1.0,
-                "started": 0.0, "finished": 1.0, "cell_steps": 1000}
-
-    monkeypatch.setattr(sweep, "run_job", fake_run_job)
+    stopped = lambda job: RunStopped(job.path.with_suffix(".h5.ckpt"), "SIGTERM")  # noqa: E731
+    monkeypatch.setattr(sweep, "run_job", _run_job_failing_second(calls, stopped))
     record = tmp_path / "record.json"
     with pytest.raises(RunStopped):
         sweep.run_serial(jobs, progress=False, record=record)
@@ -158,12 +156,11 @@ def test_a_serial_sweep_hands_its_stop_request_to_the_running_job(tmp_path, monk
     an uninterrupted run."""
     from contextlib import contextmanager
 
-    import numpy as np
     import pytest
 
     from shrinkwarp import run, sweep
     from shrinkwarp.run import RunStopped, StopRequest
-    from test_run import _datasets
+    from test_run import assert_same_datasets
 
     campaign = tmp_path / "campaign.toml"
     campaign.write_text(CAMPAIGN)
@@ -192,6 +189,4 @@ def test_a_serial_sweep_hands_its_stop_request_to_the_running_job(tmp_path, monk
     assert not job.path.exists() and run.checkpoint_path(job.path).exists()
     assert [r["status"] for r in json.loads(record.read_text())["records"]] == ["stopped"]
     assert [r["status"] for r in sweep.run_serial([job], progress=False)] == ["resumed"]
-    first, second = _datasets(reference), _datasets(job.path)
-    for key in first:
-        np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+    assert_same_datasets(reference, job.path)
