@@ -121,10 +121,12 @@ def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, 
     order = _curves(data, data.m_max, window)
     sus = _curves(data, data.m_av, window)
     common = dict(grid=(grid, grid, grid), log=log)
+    exponents = {"beta_nu": (0.0, 0.6), "gamma_nu": (0.5, 3.0)}  # the boxes of every fit (and the profile)
     fits = {
-        "order": scaling.fit_collapse(order, kind="order", exponent=(0.0, 0.6), **box, **common),
-        "susceptibility": scaling.fit_collapse(sus, kind="susceptibility", exponent=(0.5, 3.0), **box, **common),
-        "joint": scaling.fit_joint(order, sus, beta_nu=(0.0, 0.6), gamma_nu=(0.5, 3.0), grid=(grid,) * 4, log=log, **box),
+        "order": scaling.fit_collapse(order, kind="order", exponent=exponents["beta_nu"], **box, **common),
+        "susceptibility": scaling.fit_collapse(sus, kind="susceptibility", exponent=exponents["gamma_nu"], **box,
+                                               **common),
+        "joint": scaling.fit_joint(order, sus, **exponents, grid=(grid,) * 4, log=log, **box),
     }
     rng = np.random.default_rng(seed)
 
@@ -155,8 +157,8 @@ def collapse_analysis(data: ScalingData, *, half_window=0.1, n_boot=30, seed=0, 
             boot[name] = scaling.bootstrap_collapse(resample(name), n_boot, rng=rng, **kw)
     prof = None
     if profile_points:
-        joint = functools.partial(scaling.fit_joint, order, sus, inv_nu=box["inv_nu"], beta_nu=(0.0, 0.6),
-                                  gamma_nu=(0.5, 3.0), grid=(1, grid, grid, grid), log=log, errors=False)
+        joint = functools.partial(scaling.fit_joint, order, sus, inv_nu=box["inv_nu"], **exponents,
+                                  grid=(1, grid, grid, grid), log=log, errors=False)
         # the joint fit's own d_c among the values, so that the profile's lowest is the fit's minimum
         values = np.union1d(np.linspace(*box["d_c"], int(profile_points)), [fits["joint"].d_c])
         prof = scaling.profile(joint, "d_c", values)
