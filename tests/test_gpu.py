@@ -1,11 +1,12 @@
-"""CUDA only: graph replay equals eager launches, and GPU runs repeat bit for bit."""
+"""CUDA only: graph replay equals eager launches, GPU runs repeat bit for bit, and a GPU run
+stopped at a chunk end and resumed gives the results of one never stopped."""
 
 import numpy as np
 
 from helpers import make_solver
 from shrinkwarp.params import Params
-from shrinkwarp.run import run_ensemble
-from test_run import FAST, _datasets
+from shrinkwarp.run import RunStopped, StopRequest, checkpoint_path, run_ensemble
+from test_run import FAST, _datasets, assert_same_datasets
 
 
 def _state_arrays(solver):
@@ -32,3 +33,28 @@ def test_gpu_runs_repeat_bit_for_bit(cuda_device, tmp_path):
     assert len(first["realisations/00000/breaks/beam"]) > 0
     for key in first:
         np.testing.assert_array_equal(first[key], second[key], err_msg=key)
+
+
+def test_a_gpu_run_stopped_and_resumed_equals_one_never_stopped(cuda_device, tmp_path):
+    """What a campaign slice cut by its time limit relies on (SIGTERM -> stop at the chunk's end
+    -> checkpoint -> resume in the next call): the resumed run's CUDA graphs, rebuilt from the
+    checkpoint, carry on to the same bits."""
+    params = Params(samples=3, seed=5, device=cuda_device, **FAST)
+    reference, out = tmp_path / "reference.h5", tmp_path / "run.h5"
+    run_ensemble(params, reference, progress=False)
+    chunks = []
+
+    class AtTheFifthChunk(StopRequest):
+        def __call__(self):
+            chunks.append(1)
+            if len(chunks) == 5:
+                self.reason = "SIGTERM"
+            return super().__call__()
+
+    try:
+        run_ensemble(params, out, progress=False, stop=AtTheFifthChunk())
+    except RunStopped:
+        pass
+    assert len(chunks) == 5 and checkpoint_path(out).exists() and not out.exists()
+    run_ensemble(params, out, progress=False, resume=True)
+    assert_same_datasets(reference, out)
