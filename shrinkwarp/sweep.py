@@ -489,7 +489,8 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
 
     SIGTERM or SIGINT (``timeout``, Ctrl-C) stops the sweep at the end of the running job's chunk
     (``run.stop_on_signals``): that job's state goes to its checkpoint, it is recorded as
-    "stopped" (and stays pending), the record is written and ``RunStopped`` raised; a signal
+    "stopped" (and stays pending, its checkpoint named without its folder), the record is written
+    and ``RunStopped`` raised; a signal
     between jobs stops the sweep before the next one."""
     from tqdm.auto import tqdm
 
@@ -512,7 +513,9 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
                 now = time.time()
                 records.append({"job": job.name, "status": "stopped", "reason": exc.reason, "started": begun,
                                 "finished": now, "wall_time": now - begun,
-                                "checkpoint": str(exc.checkpoint), "worker": "main"})  # no cell-steps: not a rate
+                                # its name (it lies beside the job's run file): a record names no folder of
+                                # the machine, so that it can be kept with the results; no cell-steps: not a rate
+                                "checkpoint": Path(exc.checkpoint).name, "worker": "main"})
                 if record is not None:
                     _write_record(record, jobs, records, started, time.time(), ["main"], "serial", earlier)
                 raise

@@ -144,7 +144,7 @@ def test_a_stopped_sweep_records_the_stopped_job_as_pending(tmp_path, monkeypatc
     assert calls == [jobs[0].name, jobs[1].name]
     data = json.loads(record.read_text())
     assert [(r["job"], r["status"]) for r in data["records"]] == [(jobs[0].name, "ran"), (jobs[1].name, "stopped")]
-    assert data["records"][1]["reason"] == "SIGTERM" and data["records"][1]["checkpoint"].endswith(".ckpt")
+    assert data["records"][1]["reason"] == "SIGTERM" and data["records"][1]["checkpoint"] == f"{jobs[1].path.name}.ckpt"
     assert data["pending"] == [jobs[1].name, jobs[2].name] and data["timing"]["jobs_run"] == 1
     calls.clear()
     assert cli.main(["sweep", str(campaign), "--serial", "--quiet", "--record", str(record)]) == 143
