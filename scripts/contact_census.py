@@ -1,6 +1,6 @@
 """How many contact candidates a cracked layer has, how many the screen keeps, how many overlap.
 
-The contact work of a step depends on these counts (README, "Performance"): ``beam_pass`` lists
+The contact work of a step depends on these counts (`docs/performance.md`): ``beam_pass`` lists
 the broken beams whose cells may touch, ``contact_screen`` keeps those that its separating-axis
 test does not prove apart, and ``contact_forces`` clips those. The layer is driven at
 ``--drive-rate`` to each damage of ``--damages``, relaxed for ``--relax`` steps at the default
