@@ -490,8 +490,7 @@ def run_serial(jobs: list[Job], *, progress: bool = True, record=None) -> list[d
     SIGTERM or SIGINT (``timeout``, Ctrl-C) stops the sweep at the end of the running job's chunk
     (``run.stop_on_signals``): that job's state goes to its checkpoint, it is recorded as
     "stopped" (and stays pending, its checkpoint named without its folder), the record is written
-    and ``RunStopped`` raised; a signal
-    between jobs stops the sweep before the next one."""
+    and ``RunStopped`` raised; a signal between jobs stops the sweep before the next one."""
     from tqdm.auto import tqdm
 
     from .run import RunStopped, stop_on_signals

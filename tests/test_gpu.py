@@ -2,6 +2,7 @@
 stopped at a chunk end and resumed gives the results of one never stopped."""
 
 import numpy as np
+import pytest
 
 from helpers import make_solver
 from shrinkwarp.params import Params
@@ -51,10 +52,8 @@ def test_a_gpu_run_stopped_and_resumed_equals_one_never_stopped(cuda_device, tmp
                 self.reason = "SIGTERM"
             return super().__call__()
 
-    try:
+    with pytest.raises(RunStopped):
         run_ensemble(params, out, progress=False, stop=AtTheFifthChunk())
-    except RunStopped:
-        pass
     assert len(chunks) == 5 and checkpoint_path(out).exists() and not out.exists()
     run_ensemble(params, out, progress=False, resume=True)
     assert_same_datasets(reference, out)
