@@ -11,6 +11,7 @@ from shrinkwarp.lattice import build_lattice
 from shrinkwarp.model import build_model
 from shrinkwarp.params import Params
 from shrinkwarp.quasistatic import _one as _quasistatic_one
+from shrinkwarp.run import StopRequest
 from shrinkwarp.solver import Solver
 
 
@@ -24,6 +25,21 @@ def make_solver(radius=4.0, *, samples=1, seeds=None, device="cpu", step_cells_m
     lattices = [build_lattice(radius, delta=p.delta, seed=s) for s in seeds]
     return Solver(build_model(lattices, p), step_cells_max_registers=step_cells_max_registers,
                   contact_forces_max_registers=contact_forces_max_registers, screen_contacts=screen_contacts)
+
+
+class StopAtChunk(StopRequest):
+    """A stop request as a SIGTERM arriving during chunk ``chunk``: ``asked`` counts the chunk ends
+    at which the run asked, and from the ``chunk``-th on the request is set."""
+
+    def __init__(self, chunk: int):
+        super().__init__()
+        self.chunk, self.asked = chunk, 0
+
+    def __call__(self) -> bool:
+        self.asked += 1
+        if self.asked == self.chunk:
+            self.reason = "SIGTERM"
+        return super().__call__()
 
 
 def beam_vectors(solver):

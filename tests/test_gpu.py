@@ -4,9 +4,9 @@ stopped at a chunk end and resumed gives the results of one never stopped."""
 import numpy as np
 import pytest
 
-from helpers import make_solver
+from helpers import StopAtChunk, make_solver
 from shrinkwarp.params import Params
-from shrinkwarp.run import RunStopped, StopRequest, checkpoint_path, run_ensemble
+from shrinkwarp.run import RunStopped, checkpoint_path, run_ensemble
 from test_run import FAST, _datasets, assert_same_datasets
 
 
@@ -43,17 +43,9 @@ def test_a_gpu_run_stopped_and_resumed_equals_one_never_stopped(cuda_device, tmp
     params = Params(samples=3, seed=5, device=cuda_device, **FAST)
     reference, out = tmp_path / "reference.h5", tmp_path / "run.h5"
     run_ensemble(params, reference, progress=False)
-    chunks = []
-
-    class AtTheFifthChunk(StopRequest):
-        def __call__(self):
-            chunks.append(1)
-            if len(chunks) == 5:
-                self.reason = "SIGTERM"
-            return super().__call__()
-
+    request = StopAtChunk(5)
     with pytest.raises(RunStopped):
-        run_ensemble(params, out, progress=False, stop=AtTheFifthChunk())
-    assert len(chunks) == 5 and checkpoint_path(out).exists() and not out.exists()
+        run_ensemble(params, out, progress=False, stop=request)
+    assert request.asked == 5 and checkpoint_path(out).exists() and not out.exists()
     run_ensemble(params, out, progress=False, resume=True)
     assert_same_datasets(reference, out)

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from helpers import make_solver
+from helpers import StopAtChunk, make_solver
 from shrinkwarp.params import Params
 from shrinkwarp.run import checkpoint_path, run_ensemble
 from test_run import assert_same_datasets
@@ -57,23 +57,15 @@ def test_a_stop_request_saves_a_checkpoint_at_a_chunk_end_and_resumes_identicall
     """``stop``: asked at every chunk end; once True, the state goes to OUTPUT.ckpt (without any
     checkpoint option), RunStopped is raised and no run file written; resuming gives the results
     of a run never stopped."""
-    from shrinkwarp.run import RunStopped, StopRequest
+    from shrinkwarp.run import RunStopped
 
     reference = tmp_path / "reference.h5"
     run_ensemble(PARAMS, reference, progress=False)
     out = tmp_path / "run.h5"
-    asked = []
-
-    class AtTheThirdChunk(StopRequest):  # as a signal arriving during the third chunk
-        def __call__(self):
-            asked.append(1)
-            if len(asked) == 3:
-                self.reason = "SIGTERM"
-            return super().__call__()
-
+    request = StopAtChunk(3)
     with pytest.raises(RunStopped, match="stopped by SIGTERM") as stopped:
-        run_ensemble(PARAMS, out, progress=False, stop=AtTheThirdChunk())
-    assert len(asked) == 3 and stopped.value.checkpoint == checkpoint_path(out) and stopped.value.reason == "SIGTERM"
+        run_ensemble(PARAMS, out, progress=False, stop=request)
+    assert request.asked == 3 and stopped.value.checkpoint == checkpoint_path(out) and stopped.value.reason == "SIGTERM"
     assert not out.exists() and checkpoint_path(out).exists()
     run_ensemble(PARAMS, out, progress=False, resume=True)
     assert not checkpoint_path(out).exists()

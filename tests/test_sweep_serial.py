@@ -159,7 +159,8 @@ def test_a_serial_sweep_hands_its_stop_request_to_the_running_job(tmp_path, monk
     import pytest
 
     from shrinkwarp import run, sweep
-    from shrinkwarp.run import RunStopped, StopRequest
+    from helpers import StopAtChunk
+    from shrinkwarp.run import RunStopped
     from test_run import assert_same_datasets
 
     campaign = tmp_path / "campaign.toml"
@@ -168,18 +169,9 @@ def test_a_serial_sweep_hands_its_stop_request_to_the_running_job(tmp_path, monk
     reference = tmp_path / "reference.h5"
     run.run_ensemble(job.params, reference, progress=False)
 
-    class AtTheThirdChunk(StopRequest):
-        asked = 0
-
-        def __call__(self):
-            self.asked += 1
-            if self.asked == 3:
-                self.reason = "SIGTERM"
-            return super().__call__()
-
     @contextmanager
     def fake_signals():
-        yield AtTheThirdChunk()
+        yield StopAtChunk(3)
 
     with monkeypatch.context() as m:
         m.setattr(run, "stop_on_signals", fake_signals)
