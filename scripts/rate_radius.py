@@ -39,7 +39,7 @@ _FREE = {"rate", "radius", "samples", "first_sample", "device", "chunk_steps", "
          "seed", "d_max", "eps_max"}
 
 
-def _r(x, nd=4):
+def _r(x, nd=6):
     return None if x is None or not math.isfinite(x) else round(float(x), nd)
 
 
