@@ -236,7 +236,9 @@ def collect_results(model, solver) -> list[RealisationResult]:
 
 @dataclass
 class RunSummary:
-    """What a run did: its file, wall times and throughput."""
+    """What a run did: its file, wall times and throughput. ``wall_time`` and ``cell_steps`` are
+    the whole run's (a resumed run's earlier attempts included; cell-steps counted from each
+    realisation's start step), ``solve_time`` and ``cell_steps_per_second`` this call's."""
 
     path: Path
     wall_time: float
@@ -245,6 +247,7 @@ class RunSummary:
     cell_steps_per_second: float
     final_damage: np.ndarray
     final_strain: np.ndarray
+    cell_steps: float = float("nan")
 
 
 def checkpoint_path(output) -> Path:
@@ -507,4 +510,5 @@ def run_ensemble(params: Params, output, *, progress: bool = True, checkpoint_ev
         cell_steps_per_second=stats["cell_steps_per_second"],
         final_damage=np.array([r.attrs["final_damage"] for r in results]),
         final_strain=np.array([r.attrs["final_strain"] for r in results]),
+        cell_steps=float(sum((r.attrs["final_step"] - r.attrs["start_step"]) * r.attrs["num_cells"] for r in results)),
     )

@@ -362,10 +362,13 @@ def run_job(job: Job, stop=None) -> dict:
                            checkpoint_seconds=job.checkpoint_seconds, resume=resume, stop=stop)
     finished = time.time()
     # wall_time, solve_time and cell_steps are this call's (a resumed job's earlier attempts are
-    # in run_wall_time, the run file's total); the parameters tell the dry run which job of a later
-    # campaign file this was (names repeat when a job's size or parameters change)
+    # in run_wall_time and run_cell_steps, the whole run's: the dry run rates a resumed job by
+    # those, since this call's part is the tail, few realisations still running, and the set-up);
+    # the parameters tell the dry run which job of a later campaign file this was (names repeat
+    # when a job's size or parameters change)
     return {"job": job.name, "status": "resumed" if resume else "ran", "wall_time": finished - started,
-            "run_wall_time": summary.wall_time, "solve_time": summary.solve_time,
+            "run_wall_time": summary.wall_time, "run_cell_steps": round(summary.cell_steps),
+            "solve_time": summary.solve_time,
             "cell_steps": round(summary.cell_steps_per_second * summary.solve_time),
             "device": params.device, "worker": _worker_name(), "started": started, "finished": finished,
             "params": params.to_dict(), "solver_version": DYNAMIC_SOLVER_VERSION}

@@ -56,20 +56,25 @@ def test_killed_run_resumes_to_identical_results(tmp_path):
 def test_a_stop_request_saves_a_checkpoint_at_a_chunk_end_and_resumes_identically(tmp_path):
     """``stop``: asked at every chunk end; once True, the state goes to OUTPUT.ckpt (without any
     checkpoint option), RunStopped is raised and no run file written; resuming gives the results
-    of a run never stopped."""
+    of a run never stopped, and the whole run's cell-steps in its summary (this call's are fewer)."""
     from shrinkwarp.run import RunStopped
 
     reference = tmp_path / "reference.h5"
-    run_ensemble(PARAMS, reference, progress=False)
+    whole = run_ensemble(PARAMS, reference, progress=False)
+    assert whole.cell_steps == pytest.approx(whole.cell_steps_per_second * whole.solve_time, rel=1e-9)
     out = tmp_path / "run.h5"
     request = StopAtChunk(3)
     with pytest.raises(RunStopped, match="stopped by SIGTERM") as stopped:
         run_ensemble(PARAMS, out, progress=False, stop=request)
     assert request.asked == 3 and stopped.value.checkpoint == checkpoint_path(out) and stopped.value.reason == "SIGTERM"
     assert not out.exists() and checkpoint_path(out).exists()
-    run_ensemble(PARAMS, out, progress=False, resume=True)
+    resumed = run_ensemble(PARAMS, out, progress=False, resume=True)
     assert not checkpoint_path(out).exists()
     assert_same_datasets(reference, out)
+    assert resumed.cell_steps == whole.cell_steps
+    with h5py.File(reference) as f:  # this call's: all but the first three chunks of both realisations
+        before = 3 * PARAMS.chunk_steps * sum(int(g.attrs["num_cells"]) for g in f["realisations"].values())
+    assert resumed.cell_steps_per_second * resumed.solve_time == pytest.approx(whole.cell_steps - before, rel=1e-9)
 
 
 def test_a_stop_in_the_chunk_of_a_stop_run_divergence_ends_the_run_as_without(tmp_path, monkeypatch):

@@ -340,14 +340,17 @@ def test_dry_run_throughput_from_a_sweep_record(campaign, capsys, tmp_path):
     ran = {"status": "ran", "device": "cpu"}
     record.write_text(json.dumps({"records": [
         {"job": "t_radius5_s00000", **ran, "cell_steps": 3e6, "solve_time": 0.5, "wall_time": 1.0},
+        # resumed: by its whole run (every attempt); this call's tail (2e5 in 0.5 s) is not the job's rate
+        {"job": "t_radius5_s00002", **ran, "status": "resumed", "cell_steps": 2e5, "wall_time": 0.5,
+         "run_cell_steps": 3e6, "run_wall_time": 5.0},
+        # resumed, from before run_cell_steps: only its tail, left out
         {"job": "t_radius5_s00002", **ran, "status": "resumed", "cell_steps": 1e6, "solve_time": 3.0},
         {"job": "t_radius6_s00000", "status": "failed", "error": "boom"},
         {"job": "t_radius6_s00002", **ran, "cell_steps": 0, "solve_time": 2.0},       # no rate from it
         {"job": "t_radius6_s00000", **ran, "device": "cuda:0", "cell_steps": 1e9, "solve_time": 1.0},
         {"job": "other_campaign_job", **ran, "cell_steps": 1e9, "solve_time": 1.0}]}))
-    # R = 5 at the pooled 4e6 cell-steps / 4 s of wall time (the first job's, not its 0.5 s of
-    # solve; an older record without it gives its solve time; not the mean of the jobs' rates,
-    # 1.67e6); R = 6 has
+    # R = 5 at the pooled 6e6 cell-steps / 6 s of wall time (the first job's, not its 0.5 s of
+    # solve, and the resumed job's whole run; not the mean of the jobs' rates, 1.8e6); R = 6 has
     # no CPU throughput (its record is of a GPU, the other made no cell-steps): no time for it.
     # These records name no parameters (as before 2026-12-24): they rate their radius, but their
     # times are not shown as the jobs' of the same name, which may be others

@@ -48,8 +48,10 @@ def test_serial_sweep_without_dask(tmp_path, capsys, monkeypatch):
 
 
 def test_a_resumed_job_records_this_calls_time(tmp_path, monkeypatch):
-    """The run file's wall time of a resumed job includes its earlier attempts; the job record's
-    wall_time (which the busy fractions add up) is this call's only."""
+    """The run file's wall time of a resumed job includes its earlier attempts, as do the run's
+    cell-steps (run_wall_time, run_cell_steps: what the dry run rates it by); the job record's
+    wall_time and cell_steps (which the busy fractions and the sweep's timing add up) are this
+    call's only."""
     import time
 
     from shrinkwarp import run
@@ -61,12 +63,13 @@ def test_a_resumed_job_records_this_calls_time(tmp_path, monkeypatch):
     job.path.parent.mkdir(parents=True)
     run.checkpoint_path(job.path).write_text("")  # a checkpoint there: the job resumes
 
-    class Summary:
-        wall_time, solve_time, cell_steps_per_second = 500.0, 0.05, 2e6  # 500 s: earlier attempts included
+    class Summary:  # 500 s and 9e8 cell-steps: earlier attempts included
+        wall_time, solve_time, cell_steps_per_second, cell_steps = 500.0, 0.05, 2e6, 9e8
 
     monkeypatch.setattr(run, "run_ensemble", lambda *a, **k: time.sleep(0.1) or Summary())
     r = run_job(job)
     assert r["status"] == "resumed" and r["run_wall_time"] == 500.0 and r["cell_steps"] == 100000
+    assert r["run_cell_steps"] == 900000000
     assert 0.1 <= r["wall_time"] == r["finished"] - r["started"] < 5
 
 
