@@ -1046,8 +1046,9 @@ def fig11_exponents(results: dict, fig, *, fit: str = "joint", derived: bool = T
 
     ``results``: {adhesion: collapse result or its JSON}. Top row: 1/nu, beta/nu, gamma/nu as
     fitted (1%-rule errors, asymmetric); with ``derived`` a second row: nu, beta, gamma (the
-    paper's panels). ``reference``: an optional collapse of percolation on the same lattices,
-    drawn as dotted lines (what the pipeline gives where the exact answer is known).
+    paper's panels). A collapse of only two radii (two curves always collapse somewhere) is drawn
+    apart, in grey diamonds. ``reference``: an optional collapse of percolation on the same
+    lattices, drawn as dotted lines (what the pipeline gives where the exact answer is known).
     """
     from .analysis.collapse import PERCOLATION_2D  # exact 2D values: the dashed lines
 
@@ -1064,7 +1065,11 @@ def fig11_exponents(results: dict, fig, *, fit: str = "joint", derived: bool = T
             y = np.array([p[name] for _, p in params])
             e = np.array([p["errors"].get(name, (math.nan, math.nan)) for _, p in params]).T
             e = np.where(np.isfinite(e), e, 0.0)
-            ax.errorbar(adh, y, e, fmt="o", color="C0", capsize=2, label="this work")
+            few = np.array([0 < np.asarray(p.get("sizes", [])).size < 3 for _, p in params], dtype=bool)
+            ax.errorbar(adh[~few], y[~few], e[:, ~few], fmt="o", color="C0", capsize=2, label="this work")
+            if few.any():
+                ax.errorbar(adh[few], y[few], e[:, few], fmt="D", color="0.55", ms=4, capsize=2,
+                            label="two radii only")
             edge = np.array([bool(p["on_edge"]) for _, p in params])
             if edge.any():  # a parameter on the edge of the search box: the fit is a bound, not a minimum
                 ax.plot(adh[edge], y[edge], "o", mfc="w", color="C0", label="fit on its search-box edge")

@@ -68,7 +68,7 @@ def test_comparison_table_next_to_the_paper(drawn):
     table = (out / "comparison.md").read_text()
     assert table.strip() in stdout
     assert "| d_c(R = 8) (paper: R = 120) | 0.08 |" in table and "| 0.171 |" in table
-    for row in ("| d_c(inf), joint collapse | 0.08 |", "| 1/nu | 0.08 |", "| beta/nu | 1 |", "| gamma/nu | 1 |",
+    for row in ("| d_c(inf), joint collapse of R = 5, 6, 8 | 0.08 |", "| 1/nu | 0.08 |", "| beta/nu | 1 |", "| gamma/nu | 1 |",
                 "| 1/nu | bond percolation (this lattice) |", "| tau (p(m) below d_c) | 0.08 |"):
         assert row in table
     assert json.loads((out / "collapse_adhesion0.08.json").read_text())["sizes"] == [5.0, 6.0, 8.0]
@@ -250,6 +250,28 @@ def test_critical_shift_drawn_for_an_approach_from_below():
     result["d_c_of_R"] = [0.4647, np.nan, np.nan]
     with pytest.raises(ValueError, match="no radius"):
         figures.fig9_critical_shift(result, Figure())
+
+
+def test_fig11_sets_a_collapse_of_two_radii_apart():
+    """Fig. 11: an adhesion whose collapse has only two radii is drawn in grey diamonds, labelled,
+    and the others as before, each at its own adhesion."""
+    from matplotlib.figure import Figure
+
+    def result(sizes, inv_nu):
+        return {"fits": {"joint": {"params": {"d_c": 0.3, "inv_nu": inv_nu, "beta_nu": 0.1, "gamma_nu": 1.6},
+                                   "errors_1pct": {"inv_nu": [0.01, 0.02]}}}, "sizes": sizes}
+
+    fig = figures.fig11_exponents({0.3: result([30.0, 60.0], 0.6), 1.0: result([30.0, 60.0, 90.0], 0.62),
+                                   5.0: result([30.0, 60.0, 90.0, 120.0], 0.86)}, Figure(), derived=False)
+    ax = fig.axes[0]
+    sets = {c.get_label(): c.lines[0] for c in ax.containers}
+    assert set(sets) == {"this work", "two radii only"}
+    np.testing.assert_allclose(sets["two radii only"].get_xdata(), [0.3])
+    np.testing.assert_allclose(sets["two radii only"].get_ydata(), [0.6])
+    assert sets["two radii only"].get_marker() == "D"
+    np.testing.assert_allclose(sets["this work"].get_xdata(), [1.0, 5.0])
+    np.testing.assert_allclose(sets["this work"].get_ydata(), [0.62, 0.86])
+    assert "two radii only" in [t.get_text() for t in ax.get_legend().get_texts()]
 
 
 def test_fig5_breaks_a_radius_line_at_an_adhesion_it_lacks():
