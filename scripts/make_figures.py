@@ -706,8 +706,9 @@ def comparison_table(ctx) -> str:
             continue
         p = collapse_parameters(ctx.collapses[a])
         paper = a == PAPER["adhesion"]
-        radii = ", ".join(f"{r:g}" for r in p["sizes"])  # two always collapse somewhere: say how many
-        lines.append(f"| d_c(inf), joint collapse of R = {radii} | {a:g} | {_pm(p['d_c'], p['errors'].get('d_c'))} | "
+        # two curves always collapse somewhere: say of which radii (a result without them: none said)
+        radii = f" of R = {', '.join(f'{r:g}' for r in p['sizes'])}" if len(p["sizes"]) else ""
+        lines.append(f"| d_c(inf), joint collapse{radii} | {a:g} | {_pm(p['d_c'], p['errors'].get('d_c'))} | "
                      f"{PAPER['d_c_inf'] if paper else '-'} |")
         for key, exact in (("inv_nu", "0.75"), ("beta_nu", "0.104"), ("gamma_nu", "1.79")):
             ref = f"{PAPER[key]}" if paper else f"- (Fig. 11 only; 2D percolation {exact})"

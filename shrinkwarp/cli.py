@@ -675,7 +675,7 @@ def _throughputs(texts, campaign_jobs):
     """The dry run's throughputs from the --throughput arguments: one rate (the last number or
     bench file given; None without one); from the `sweep --record` files given, the cell-steps
     per second of wall time per (device kind, radius), pooled over their jobs that ran or
-    resumed, a resumed one by its whole run (``run_cell_steps`` in ``run_wall_time``, every
+    resumed, a resumed one by its whole run (``run_cell_steps`` / ``run_wall_time``, every
     attempt; its earlier attempts' "stopped" records hold no cell-steps; a resumed record without
     them, from before 2026-12-25, is left out: its own numbers are the run's tail); and per job
     of ``campaign_jobs`` (name -> Job) its recorded (cell-steps, wall time), pooled over the
@@ -701,9 +701,6 @@ def _throughputs(texts, campaign_jobs):
                 for r in data["records"] + data.get("earlier", []):
                     if r["status"] not in ("ran", "resumed"):
                         continue
-                    # the job's wall time in that call (its lattices, set-up and run file included:
-                    # 15-51 % beyond the solve time on an H100, 2026-12-25), else an old record's solve time
-                    cells, secs = float(r["cell_steps"]), float(r.get("wall_time") or r["solve_time"])
                     if r["status"] == "resumed":
                         # the whole run, every attempt; this call's part alone is its tail (few
                         # realisations left, the set-up again): 11x below the job's rate at R = 30
@@ -711,6 +708,10 @@ def _throughputs(texts, campaign_jobs):
                         if "run_cell_steps" not in r:
                             continue
                         cells, secs = float(r["run_cell_steps"]), float(r["run_wall_time"])
+                    else:
+                        # the job's wall time in that call (its lattices, set-up and run file included:
+                        # 15-51 % beyond the solve time on an H100, 2026-12-25), else an old record's solve time
+                        cells, secs = float(r["cell_steps"]), float(r.get("wall_time") or r["solve_time"])
                     if not (cells > 0 and secs > 0 and math.isfinite(cells / secs)):
                         continue
                     job = campaign_jobs.get(r["job"])

@@ -1065,14 +1065,17 @@ def fig11_exponents(results: dict, fig, *, fit: str = "joint", derived: bool = T
             y = np.array([p[name] for _, p in params])
             e = np.array([p["errors"].get(name, (math.nan, math.nan)) for _, p in params]).T
             e = np.where(np.isfinite(e), e, 0.0)
+            # a result without "sizes" (none written so) is drawn as a full one
             few = np.array([0 < np.asarray(p.get("sizes", [])).size < 3 for _, p in params], dtype=bool)
-            ax.errorbar(adh[~few], y[~few], e[:, ~few], fmt="o", color="C0", capsize=2, label="this work")
+            if (~few).any():
+                ax.errorbar(adh[~few], y[~few], e[:, ~few], fmt="o", color="C0", capsize=2, label="this work")
             if few.any():
                 ax.errorbar(adh[few], y[few], e[:, few], fmt="D", color="0.55", ms=4, capsize=2,
                             label="two radii only")
             edge = np.array([bool(p["on_edge"]) for _, p in params])
-            if edge.any():  # a parameter on the edge of the search box: the fit is a bound, not a minimum
-                ax.plot(adh[edge], y[edge], "o", mfc="w", color="C0", label="fit on its search-box edge")
+            for mask, marker, colour in ((edge & ~few, "o", "C0"), (edge & few, "D", "0.55")):
+                if mask.any():  # a parameter on the edge of the search box: the fit is a bound, not a minimum
+                    ax.plot(adh[mask], y[mask], marker, mfc="w", color=colour, label="fit on its search-box edge")
             ax.axhline(PERCOLATION_2D[name], color="k", ls="--", lw=1, label="2D percolation")
             if ref is not None and np.isfinite(ref[name]):
                 ax.axhline(ref[name], color="C2", ls=":", lw=1.2, label="percolation, this lattice")

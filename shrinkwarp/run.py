@@ -247,7 +247,7 @@ class RunSummary:
     cell_steps_per_second: float
     final_damage: np.ndarray
     final_strain: np.ndarray
-    cell_steps: float = float("nan")
+    cell_steps: float
 
 
 def checkpoint_path(output) -> Path:

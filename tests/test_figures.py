@@ -272,6 +272,11 @@ def test_fig11_sets_a_collapse_of_two_radii_apart():
     np.testing.assert_allclose(sets["this work"].get_xdata(), [1.0, 5.0])
     np.testing.assert_allclose(sets["this work"].get_ydata(), [0.62, 0.86])
     assert "two radii only" in [t.get_text() for t in ax.get_legend().get_texts()]
+    # a result without sizes is drawn as a full one; with only two-radius ones "this work" is not in the legend
+    ax = figures.fig11_exponents({1.0: {"fits": result([], 0.62)["fits"]}}, Figure(), derived=False).axes[0]
+    assert [c.get_label() for c in ax.containers] == ["this work"]
+    ax = figures.fig11_exponents({0.3: result([30.0, 60.0], 0.6)}, Figure(), derived=False).axes[0]
+    assert "this work" not in [t.get_text() for t in ax.get_legend().get_texts()]
 
 
 def test_fig5_breaks_a_radius_line_at_an_adhesion_it_lacks():

@@ -362,13 +362,15 @@ def test_resume_accepts_another_device_or_chunk_length(tmp_path):
 
 def test_preloaded_start_is_recorded_and_survives_a_checkpoint(tmp_path):
     """The steps a static preload skips are counted in final_step but recorded as start_step, so
-    that the integrated steps (final_step - start_step) are known; a checkpoint keeps them, and a
-    checkpoint of an older version without them loads with start 0."""
+    that the integrated steps (final_step - start_step) are known, and the run's cell-steps are
+    those integrated; a checkpoint keeps them, and a checkpoint of an older version without them
+    loads with start 0."""
     from shrinkwarp.run import apply_preload, load_checkpoint, save_checkpoint
 
     params = PARAMS.replace(preload=0.9)
     out = tmp_path / "pre.h5"
-    run_ensemble(params, out, progress=False)
+    summary = run_ensemble(params, out, progress=False)
+    assert summary.cell_steps == pytest.approx(summary.cell_steps_per_second * summary.solve_time, rel=1e-9)
     from shrinkwarp.model import build_model
     from shrinkwarp.run import build_lattices
     from shrinkwarp.solver import Solver
