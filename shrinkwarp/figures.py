@@ -1058,6 +1058,9 @@ def fig11_exponents(results: dict, fig, *, fit: str = "joint", derived: bool = T
     axes = np.atleast_2d(fig.subplots(len(rows), 3, sharex=True))
     params = sorted(((float(a), collapse_parameters(r, fit=fit)) for a, r in results.items()), key=lambda t: t[0])
     adh = np.array([a for a, _ in params])
+    # a collapse of two radii (a result without "sizes", none written so, is drawn as a full one)
+    few = np.array([0 < p["sizes"].size < 3 for _, p in params], dtype=bool)
+    edge = np.array([bool(p["on_edge"]) for _, p in params])  # a parameter on the edge of the search box
     ref = collapse_parameters(reference, fit=fit) if reference is not None else None
     for i, names in enumerate(rows):
         for j, name in enumerate(names):
@@ -1065,14 +1068,11 @@ def fig11_exponents(results: dict, fig, *, fit: str = "joint", derived: bool = T
             y = np.array([p[name] for _, p in params])
             e = np.array([p["errors"].get(name, (math.nan, math.nan)) for _, p in params]).T
             e = np.where(np.isfinite(e), e, 0.0)
-            # a result without "sizes" (none written so) is drawn as a full one
-            few = np.array([0 < np.asarray(p.get("sizes", [])).size < 3 for _, p in params], dtype=bool)
             if (~few).any():
                 ax.errorbar(adh[~few], y[~few], e[:, ~few], fmt="o", color="C0", capsize=2, label="this work")
             if few.any():
                 ax.errorbar(adh[few], y[few], e[:, few], fmt="D", color="0.55", ms=4, capsize=2,
                             label="two radii only")
-            edge = np.array([bool(p["on_edge"]) for _, p in params])
             for mask, marker, colour in ((edge & ~few, "o", "C0"), (edge & few, "D", "0.55")):
                 if mask.any():  # a parameter on the edge of the search box: the fit is a bound, not a minimum
                     ax.plot(adh[mask], y[mask], marker, mfc="w", color=colour, label="fit on its search-box edge")
