@@ -17,7 +17,11 @@ run files whose parameters differ only in ``first_sample`` and ``samples``) this
 
 A job resumed from a checkpoint records the solve time of its last call only: a job whose
 cell-steps per second of solve exceed ``--threshold`` times its point's median is reported as
-such and left out of the fit. Run files and their lean files (``shrinkwarp lean``) both serve.
+such and left out of the fit (a point of one or two jobs has no such comparison: its resumed jobs
+go unflagged). Jobs of one point that ran on different cards are taken as different points. The
+dt-sorted jobs keep the jobs' sizes, filled in the order of the files' names: the best split for
+jobs of equal size, a heuristic otherwise. Run files and their lean files (``shrinkwarp lean``)
+both serve.
 """
 
 from __future__ import annotations
@@ -37,18 +41,26 @@ def read_job(path: Path) -> dict:
         if "realisations" not in f or "params_json" not in f.attrs:
             raise ValueError(f"{path}: not a shrinkwarp run file (no realisations or params_json)")
         params = json.loads(f.attrs["params_json"])
+        names = sorted(f["realisations"])
+        if not names:
+            raise ValueError(f"{path}: no realisations")
         steps, dt, cells = [], [], []
-        for name in sorted(f["realisations"]):
+        for name in names:
             a = f["realisations"][name].attrs
-            steps.append(int(a["final_step"]) - int(a["start_step"]))
-            dt.append(float(a["dt"]))
-            cells.append(int(a["num_cells"]))
+            try:
+                steps.append(int(a["final_step"]) - int(a["start_step"]))
+                dt.append(float(a["dt"]))
+                cells.append(int(a["num_cells"]))
+            except KeyError as err:
+                raise ValueError(f"{path}: realisation {name} lacks {err}") from None
+        device = str(f.attrs.get("device_name", "?"))
+        same = {k: v for k, v in params.items() if k not in ("first_sample", "samples")}
         return {
             "path": path,
-            "point": json.dumps({k: v for k, v in params.items() if k not in ("first_sample", "samples")},
-                                sort_keys=True),
-            "label": f"R = {params.get('radius')}, adhesion {params.get('adhesion')}",
-            "device": str(f.attrs.get("device_name", "?")),
+            "point": json.dumps({**same, "device_name": device}, sort_keys=True),
+            "order": (float(params.get("radius", 0)), float(params.get("adhesion", 0)), json.dumps(same, sort_keys=True)),
+            "label": f"R = {params.get('radius')}, adhesion {params.get('adhesion')}, c_dt {params.get('c_dt')}",
+            "device": device,
             "solve_time": float(f.attrs.get("solve_time", np.nan)),
             "steps": np.array(steps), "dt": np.array(dt), "cells": np.array(cells),
         }
@@ -73,7 +85,8 @@ def point_report(jobs: list[dict], threshold: float) -> list[str]:
              f"summed most steps {most.sum() / 1e6:.2f} million, by dt {sorted_most / 1e6:.2f} million "
              f"({100 * (1 - sorted_most / most.sum()):.0f} % fewer); corr(steps, 1/dt) {corr:.2f}"]
     rate = cell_steps / np.array([j["solve_time"] for j in jobs])
-    resumed = rate > threshold * np.median(rate)
+    with np.errstate(invalid="ignore"):
+        resumed = rate > threshold * np.nanmedian(rate) if np.isfinite(rate).any() else np.zeros(len(jobs), bool)
     for j, r, flag in zip(jobs, rate, resumed):
         lines.append(f"  {j['path'].name}: most steps {j['steps'].max() / 1e6:.2f} million, "
                      f"{(j['steps'] * j['cells']).sum():.3g} cell-steps, solve {j['solve_time']:.1f} s "
@@ -82,13 +95,17 @@ def point_report(jobs: list[dict], threshold: float) -> list[str]:
     if keep.sum() >= 3:
         solve = np.array([j["solve_time"] for j in jobs])[keep]
         (a, b), *_ = np.linalg.lstsq(np.c_[most[keep], cell_steps[keep]], solve, rcond=None)
-        saved = a * (most.sum() - sorted_most)
-        total = a * most.sum() + b * cell_steps.sum()
-        lines.append(f"  fit over {keep.sum()} jobs: a = {a * 1e6:.0f} us per step, b = {b * 1e12:.0f} ps per "
-                     f"cell-step ({1 / b:.3g} cell-steps/s if b > 0); by dt the point would save "
-                     f"{saved:.0f} s of {total:.0f} s of solve ({100 * saved / total:.0f} %)")
+        if a > 0 and b > 0:
+            saved = a * (most.sum() - sorted_most)
+            total = a * most.sum() + b * cell_steps.sum()
+            lines.append(f"  fit over {keep.sum()} jobs: a = {a * 1e6:.0f} us per step, b = {b * 1e12:.0f} ps per "
+                         f"cell-step (1/b = {1 / b:.3g} cell-steps/s); by dt the point would save {saved:.0f} s "
+                         f"of a fitted {total:.0f} s of solve ({100 * saved / total:.0f} %)")
+        else:
+            lines.append(f"  fit over {keep.sum()} jobs: a = {a * 1e6:.0f} us per step, b = {b * 1e12:.0f} ps per "
+                         "cell-step: not physical (a cost below zero), no saving estimated")
     else:
-        lines.append("  no fit (fewer than three jobs with a whole solve time)")
+        lines.append("  no fit (fewer than three jobs with a solve time of the whole run)")
     return lines
 
 
@@ -108,7 +125,7 @@ def main(argv=None) -> int:
             print(f"job_tail_cost: {err}", file=sys.stderr)
             return 2
         points[job["point"]].append(job)
-    for jobs in sorted(points.values(), key=lambda js: js[0]["label"]):
+    for jobs in sorted(points.values(), key=lambda js: (js[0]["order"], js[0]["device"])):
         print("\n".join(point_report(jobs, args.threshold)))
     return 0
 

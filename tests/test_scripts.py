@@ -772,44 +772,68 @@ def test_strip_source_paths(tmp_path, capsys, monkeypatch):
 
 
 def _tail_job(path, first, dts, cells, a, b, params=None, solve=None):
-    """A run file as job_tail_cost.py reads it: realisation k takes 1 / dt[k] steps."""
+    """A run file as job_tail_cost.py reads it: realisation k takes 1 / dt[k] steps and has
+    cells[k] cells; its solve time a x (most steps) + b x (cell-steps) unless ``solve`` is given."""
     import h5py
     import numpy as np
 
     steps = np.round(1.0 / np.asarray(dts)).astype(int)
+    cells = np.asarray(cells)
     with h5py.File(path, "w") as f:
-        f.attrs["params_json"] = json.dumps({"radius": 30, "adhesion": 0.08, "first_sample": first,
+        f.attrs["params_json"] = json.dumps({"radius": 30, "adhesion": 0.08, "c_dt": 0.2, "first_sample": first,
                                              "samples": len(dts), **(params or {})})
         f.attrs["device_name"] = "test card"
         f.attrs["solve_time"] = solve if solve is not None else a * steps.max() + b * (steps * cells).sum()
-        for k, (n, dt) in enumerate(zip(steps, dts)):
+        for k, (n, dt, c) in enumerate(zip(steps, dts, cells)):
             g = f.create_group(f"realisations/{first + k:05d}")
-            g.attrs.update(final_step=n + 7, start_step=7, dt=dt, num_cells=cells)
+            g.attrs.update(final_step=n + 7, start_step=7, dt=dt, num_cells=int(c))
 
 
 def test_job_tail_cost_sorts_by_dt_and_fits_the_tail(tmp_path, capsys, monkeypatch):
     import re
 
-    a, b, cells = 50e-6, 300e-12, 1000
-    # four jobs of two: each holds one slow lattice (dt 1e-6: a million steps) and one fast
+    a, b = 50e-6, 300e-12
+    # four jobs of two, each with one of the four slowest lattices (dt in 1e-6: 1, 1.25, 2, 1.5)
     dts = [[1e-6, 4e-6], [1.25e-6, 5e-6], [2e-6, 2.5e-6], [1.5e-6, 3e-6]]
     files = []
     for j, d in enumerate(dts):
         files.append(tmp_path / f"p_s{2 * j:05d}.h5")
-        _tail_job(files[-1], 2 * j, d, cells, a, b)
-    # another grid point, its one job resumed: the solve time of its last call only
-    files.append(tmp_path / "q_s00000.h5")
-    _tail_job(files[-1], 0, [1e-6, 2e-6], cells, a, b, params={"adhesion": 5.0})
+        _tail_job(files[-1], 2 * j, d, [50_000, 150_000], a, b)
+    # another grid point: a job of three and one of one, where the direction of the sort matters
+    for first, d in ((0, [1e-6, 4e-6, 5e-6]), (3, [2e-6])):
+        files.append(tmp_path / f"q_s{first:05d}.h5")
+        _tail_job(files[-1], first, d, [500] * len(d), a, b, params={"adhesion": 5.0})
     out = _run(SCRIPTS / "job_tail_cost.py", [str(f) for f in files], capsys, monkeypatch)
-    first = out.splitlines()[0]
-    # unsorted: the four slow lattices in four jobs, 1 + 0.8 + 0.5 + 0.667 million steps; by dt
-    # the jobs are {1, 1.25}, {1.5, 2}, {2.5, 3}, {4, 5} (in 1e-6) and take 1 + 0.667 + 0.4 + 0.25
-    assert "R = 30, adhesion 0.08" in first and "summed most steps 2.97 million, by dt 2.32 million" in first
-    fit = re.search(r"fit over 4 jobs: a = (\d+) us per step, b = (\d+) ps", out)
+    p_lines = out.split("adhesion 5.0")[0]
+    q_lines = out.split("adhesion 5.0")[1]
+    # unsorted: 1 + 0.8 + 0.5 + 0.667 million steps; by dt the jobs are {1, 1.25}, {1.5, 2},
+    # {2.5, 3}, {4, 5} (in 1e-6): 1 + 0.667 + 0.4 + 0.25
+    assert "R = 30, adhesion 0.08" in p_lines and "summed most steps 2.97 million, by dt 2.32 million" in p_lines
+    fit = re.search(r"fit over 4 jobs: a = (\d+) us per step, b = (\d+) ps", p_lines)
     assert fit and (int(fit[1]), int(fit[2])) == (50, 300)
-    assert "adhesion 5.0" in out and "no fit" in out.split("adhesion 5.0")[1]
+    # saved: a x (2.967 - 2.317) million steps = 32.5 s
+    assert re.search(r"would save 3[23] s", p_lines)
+    # q: 1 + 0.5 million unsorted; smallest dt first, {1, 2, 4} and {5}: 1 + 0.2 (the other way
+    # round, {5, 4, 2} and {1}, would give 0.5 + 1); two jobs, so no fit
+    assert "summed most steps 1.50 million, by dt 1.20 million" in q_lines and "no fit" in q_lines
 
     # a job far faster than its point's others reads as resumed and stays out of the fit
-    _tail_job(files[3], 6, dts[3], cells, a, b, solve=1.0)
+    _tail_job(files[3], 6, dts[3], [50_000, 150_000], a, b, solve=1.0)
     out = _run(SCRIPTS / "job_tail_cost.py", [str(f) for f in files[:4]], capsys, monkeypatch)
-    assert "resumed? left out of the fit" in out and "fit over 3 jobs" in out
+    assert "resumed? left out of the fit" in out
+    fit = re.search(r"fit over 3 jobs: a = (\d+) us per step, b = (\d+) ps", out)
+    assert fit and (int(fit[1]), int(fit[2])) == (50, 300)
+
+
+def test_job_tail_cost_refuses_a_file_without_realisations(tmp_path, capsys, monkeypatch):
+    import h5py
+    import pytest
+
+    bad = tmp_path / "bad.h5"
+    with h5py.File(bad, "w") as f:
+        f.attrs["params_json"] = "{}"
+        f.create_group("realisations")
+    monkeypatch.setattr(sys, "argv", ["job_tail_cost.py", str(bad)])
+    with pytest.raises(SystemExit) as exc:
+        runpy.run_path(str(SCRIPTS / "job_tail_cost.py"), run_name="__main__")
+    assert exc.value.code == 2 and "no realisations" in capsys.readouterr().err
