@@ -32,16 +32,15 @@ import json
 import sys
 from pathlib import Path
 
-import h5py
 import numpy as np
+
+from shrinkwarp.io import attr_text, open_run
 
 
 def read_job(path: Path) -> dict:
-    with h5py.File(path, "r") as f:
-        if "realisations" not in f or "params_json" not in f.attrs:
-            raise ValueError(f"{path}: not a shrinkwarp run file (no realisations or params_json)")
-        params = json.loads(f.attrs["params_json"])
-        names = sorted(f["realisations"])
+    with open_run(path) as f:  # a complete run file (or lean file), else RunFileError (a ValueError)
+        params = json.loads(attr_text(f.attrs.get("params_json", "{}")))
+        names = sorted(f["realisations"]) if "realisations" in f else []
         if not names:
             raise ValueError(f"{path}: no realisations")
         steps, dt, cells = [], [], []
@@ -53,7 +52,7 @@ def read_job(path: Path) -> dict:
                 cells.append(int(a["num_cells"]))
             except KeyError as err:
                 raise ValueError(f"{path}: realisation {name} lacks {err}") from None
-        device = str(f.attrs.get("device_name", "?"))
+        device = attr_text(f.attrs.get("device_name", "?"))
         same = {k: v for k, v in params.items() if k not in ("first_sample", "samples")}
         return {
             "path": path,

@@ -780,6 +780,7 @@ def _tail_job(path, first, dts, cells, a, b, params=None, solve=None):
     steps = np.round(1.0 / np.asarray(dts)).astype(int)
     cells = np.asarray(cells)
     with h5py.File(path, "w") as f:
+        f.attrs.update(format="shrinkwarp.run", complete=True)
         f.attrs["params_json"] = json.dumps({"radius": 30, "adhesion": 0.08, "c_dt": 0.2, "first_sample": first,
                                              "samples": len(dts), **(params or {})})
         f.attrs["device_name"] = "test card"
@@ -831,7 +832,7 @@ def test_job_tail_cost_refuses_a_file_without_realisations(tmp_path, capsys, mon
 
     bad = tmp_path / "bad.h5"
     with h5py.File(bad, "w") as f:
-        f.attrs["params_json"] = "{}"
+        f.attrs.update(format="shrinkwarp.run", complete=True, params_json="{}")
         f.create_group("realisations")
     monkeypatch.setattr(sys, "argv", ["job_tail_cost.py", str(bad)])
     with pytest.raises(SystemExit) as exc:
